@@ -1,0 +1,19 @@
+"""optdrive: safe highway driving with hierarchical RL over hybrid options, in JAX."""
+
+from optdrive.sim import Env, EnvParams, SimConfig, SimState, make
+
+__version__ = "0.1.0"
+__all__ = ["Env", "EnvParams", "SimConfig", "SimState", "make", "__version__"]
+
+
+def _register() -> None:
+    # Registered on import; the entry point string keeps gymnasium's import lazy.
+    try:
+        import gymnasium
+    except ImportError:  # gymnasium is a core dependency; tolerate a partial install
+        return
+    if "optdrive/Highway-v0" not in gymnasium.registry:
+        gymnasium.register(id="optdrive/Highway-v0", entry_point="optdrive.gym:HighwayEnv")
+
+
+_register()

@@ -1,0 +1,114 @@
+"""Hard safety: state-dependent action bounds from the braking criterion (DESIGN.md §3).
+
+Braking criterion between follower F and leader L with bumper gap dx (m):
+    min(dx, dx + v_L^2 / 2b - v_F^2 / 2b) >= dx_SAFE.
+It keeps the follower able to stop behind a leader that brakes at b as hard as it can.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from optdrive.sim.road import Road
+from optdrive.sim.state import SimState
+
+BIG = 1e6
+
+
+def braking_ok(gap, v_follower, v_leader, b, x_safe):
+    """True where the braking criterion holds (gap in m, speeds in m/s, b in m/s^2)."""
+    return jnp.minimum(gap, gap + (v_leader**2 - v_follower**2) / (2.0 * b)) >= x_safe
+
+
+def max_follower_speed(gap, v_leader, b, x_safe):
+    """Largest follower speed (m/s) that satisfies the criterion behind a leader."""
+    return jnp.sqrt(jnp.maximum(0.0, 2.0 * b * (gap - x_safe) + v_leader**2))
+
+
+def min_leader_speed(gap, v_follower, b, x_safe):
+    """Smallest leader speed (m/s) that satisfies the criterion in front of a follower."""
+    return jnp.sqrt(jnp.maximum(0.0, v_follower**2 - 2.0 * b * (gap - x_safe)))
+
+
+def gap_scale(road: Road) -> float:
+    """Conservative factor from reference-line arc length to metric gap in any lane.
+
+    A lane at offset d' from the reference line has length (1 - kappa d') per unit of s;
+    the worst case over the road is 1 - max|kappa| W / 2.
+    """
+    return float(1.0 - abs(road.seg_kappa).max() * 0.5 * road.width)
+
+
+def ego_bounds(road: Road, params, state: SimState, d_max: float):
+    """Action bounds of the ego (vehicle 0): (dv_lo, dv_hi, dd_lo, dd_hi), each () (m/s, m).
+
+    - dv_hi: below the speed that keeps the criterion with every visible, laterally
+      overlapping leader, and with a stationary lane-wide obstacle at d_max (occlusion).
+    - dv_lo: the ego as leader of every visible, laterally overlapping follower.
+    - dd_lo, dd_hi: the lateral interval free of non-overlapping vehicles with which the
+      criterion fails (side by side included), and inside the road edges.
+    Margins margin_v and margin_d shrink every bound; infeasible pairs collapse onto the
+    value nearest to "keep" inside [hi, lo] (the leader has priority for speed).
+    """
+    b, xs = params.brake_b, params.x_safe
+    se, de, ve = state.s[0], state.d[0], state.v[0]
+    le, we = state.length[0], state.width[0]
+    ds = road.delta_s(se, state.s) * gap_scale(road)  # (N,)
+    others = state.valid & (jnp.arange(state.n) != 0)
+    visible = others & (jnp.abs(ds) <= d_max)
+    gap = jnp.abs(ds) - 0.5 * (le + state.length)
+    half_w = 0.5 * (we + state.width) + params.margin_d
+    overlap = jnp.abs(state.d - de) < half_w
+    ahead = ds >= 0.0
+
+    lead = visible & overlap & ahead
+    v_hi = jnp.min(jnp.where(lead, max_follower_speed(gap, state.v, b, xs), BIG))
+    v_hi = jnp.minimum(v_hi, max_follower_speed(d_max - 0.5 * le, 0.0, b, xs))
+    dv_hi = jnp.minimum(v_hi - params.margin_v, params.v_max) - ve
+    dv_hi = jnp.maximum(dv_hi, -ve)  # cannot brake below standstill
+
+    foll = visible & overlap & ~ahead
+    v_lo = jnp.max(jnp.where(foll, min_leader_speed(gap, state.v, b, xs), 0.0))
+    dv_lo = jnp.where(v_lo > 0.0, v_lo + params.margin_v, 0.0) - ve
+    dv_lo = jnp.maximum(dv_lo, -ve)
+    dv_lo = jnp.minimum(dv_lo, dv_hi)
+
+    crit = jnp.where(
+        ahead, braking_ok(gap, ve, state.v, b, xs), braking_ok(gap, state.v, ve, b, xs)
+    )
+    block = visible & ~overlap & ~crit
+    left = state.d > de
+    d_hi = jnp.min(jnp.where(block & left, state.d - half_w, BIG))
+    d_lo = jnp.max(jnp.where(block & ~left, state.d + half_w, -BIG))
+    d_hi = jnp.minimum(d_hi, road.width - 0.5 * we - params.margin_d)
+    d_lo = jnp.maximum(d_lo, 0.5 * we + params.margin_d)
+    dd_hi, dd_lo = d_hi - de, d_lo - de
+    stay = jnp.clip(0.0, dd_hi, dd_lo)  # used only where dd_lo > dd_hi
+    bad = dd_lo > dd_hi
+    dd_lo, dd_hi = jnp.where(bad, stay, dd_lo), jnp.where(bad, stay, dd_hi)
+    return dv_lo, dv_hi, dd_lo, dd_hi
+
+
+def _reference(lo, hi, eps):
+    """The action x = 0 maps to: 0 (keep) clipped eps inside [lo, hi], or the midpoint."""
+    ref = jnp.clip(0.0, lo + eps, hi - eps)
+    return jnp.where(hi - lo > 2.0 * eps, ref, 0.5 * (lo + hi))
+
+
+def sigma_pwl(x, lo, hi, eps=1e-2):
+    """Map a normalised action x in [-1, 1] piecewise linearly onto [lo, hi].
+
+    x = -1 -> lo, x = 1 -> hi, x = 0 -> the reference action (0 clipped eps inside).
+    """
+    x = jnp.clip(x, -1.0, 1.0)
+    ref = _reference(lo, hi, eps)
+    return jnp.where(x >= 0.0, ref + x * (hi - ref), ref + x * (ref - lo))
+
+
+def sigma_pwl_inv(a, lo, hi, eps=1e-2):
+    """Normalised action x in [-1, 1] that sigma_pwl maps to `a` clipped into [lo, hi]."""
+    ref = _reference(lo, hi, eps)
+    a = jnp.clip(a, lo, hi)
+    up = jnp.where(hi - ref > 0.0, (a - ref) / jnp.maximum(hi - ref, 1e-12), 0.0)
+    down = jnp.where(ref - lo > 0.0, (a - ref) / jnp.maximum(ref - lo, 1e-12), 0.0)
+    return jnp.clip(jnp.where(a >= ref, up, down), -1.0, 1.0)
