@@ -53,7 +53,9 @@ class SimConfig:
         _require(
             self.road in ROAD_PRESETS, "road", self.road, f"must be one of {sorted(ROAD_PRESETS)}"
         )
-        _require(self.scenario in SCENARIOS, "scenario", self.scenario, f"must be one of {SCENARIOS}")
+        _require(
+            self.scenario in SCENARIOS, "scenario", self.scenario, f"must be one of {SCENARIOS}"
+        )
         cap = self.capacity
         _require(
             self.n_vehicles <= cap,

@@ -120,9 +120,7 @@ class Env:
         )
         collided = collisions.ego_collision(road, new)
         n_other = collisions.other_collisions(road, new)
-        new = new.replace(
-            other_collisions=state.other_collisions + n_other, ego_collided=collided
-        )
+        new = new.replace(other_collisions=state.other_collisions + n_other, ego_collided=collided)
         new = self.with_bounds(new, params)
         comps = reward_components(road, params, new, cfg.d_max)
         r = reward(params, comps, collided)
@@ -164,5 +162,7 @@ def make(scenario: str = "random", config: SimConfig | None = None, **config_fie
     if config is None:
         config = SimConfig(scenario=scenario, **config_fields)
     elif config_fields:
-        raise ValueError(f"config: pass either config or fields, not both ({sorted(config_fields)})")
+        raise ValueError(
+            f"config: pass either config or fields, not both ({sorted(config_fields)})"
+        )
     return Env(config)

@@ -134,7 +134,7 @@ def build_road(segments, n_lanes: int, lane_width: float) -> Road:
     )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _road_cached(name: str, n_lanes: int, lane_width: float) -> Road:
     return build_road(ROAD_PRESETS[name], n_lanes, lane_width)
 

@@ -36,7 +36,8 @@ def _desired_speeds(key, params, kind):
     return params.speed_limit + lo + u * (hi - lo)
 
 
-def _state(road, s, d, v, length, width, valid, kind, v_des, target_lane) -> SimState:
+def make_state(road, s, d, v, length, width, valid, kind, v_des, target_lane) -> SimState:
+    """A SimState from per-vehicle arrays (N,); bounds are zero until Env.with_bounds."""
     n = s.shape[0]
     return SimState(
         s=road.wrap(s).astype(jnp.float32),
@@ -78,14 +79,19 @@ def random_traffic(key, road: Road, config, params) -> SimState:
     s = s0 + slot * spacing + jnp.where(idx == 0, 0.0, jit)
     length, width = _sizes(keys[4], params, n)
 
-    rule_frac = jax.random.uniform(keys[5], minval=params.rule_frac_min, maxval=params.rule_frac_max)
+    rule_frac = jax.random.uniform(
+        keys[5], minval=params.rule_frac_min, maxval=params.rule_frac_max
+    )
     is_rule = jax.random.uniform(keys[6], (n,)) < rule_frac
     rule_type = jax.random.randint(keys[7], (n,), RULE_SLOW, RULE_FAST + 1)
     kind = jnp.where(idx == 0, EGO, jnp.where(is_rule, rule_type, IDM))
     v_des = _desired_speeds(keys[8], params, kind)
     v_lo = params.init_speed_min * params.speed_limit
     v = jax.random.uniform(
-        jax.random.fold_in(key, 1), (n,), minval=v_lo, maxval=params.init_speed_max * params.speed_limit
+        jax.random.fold_in(key, 1),
+        (n,),
+        minval=v_lo,
+        maxval=params.init_speed_max * params.speed_limit,
     )
     gap_min = spacing * (1.0 - 2.0 * params.spacing_jitter) - params.length_max
     v_cap = jnp.sqrt(v_lo**2 + 2.0 * params.brake_b * jnp.maximum(gap_min - params.x_safe, 0.0))
@@ -93,7 +99,7 @@ def random_traffic(key, road: Road, config, params) -> SimState:
     v_cap_ego = jnp.maximum(v_cap - params.margin_v, 0.0)
     v = jnp.where(idx == 0, jnp.minimum(v, v_cap_ego), v)
     d = road.lane_center(lane)
-    return _state(road, s, d, v, length, width, valid, kind, v_des, lane)
+    return make_state(road, s, d, v, length, width, valid, kind, v_des, lane)
 
 
 def overtaking(key, road: Road, config, params) -> SimState:
@@ -106,7 +112,7 @@ def overtaking(key, road: Road, config, params) -> SimState:
     v = jnp.where(idx == 0, params.speed_limit, 20.0) + 0.0 * idx
     kind = jnp.where(idx == 0, EGO, IDM)
     lane = jnp.zeros(n, jnp.int32)
-    return _state(road, s, road.lane_center(lane), v, length, width, valid, kind, v, lane)
+    return make_state(road, s, road.lane_center(lane), v, length, width, valid, kind, v, lane)
 
 
 def cut_in(key, road: Road, config, params) -> SimState:
@@ -121,7 +127,7 @@ def cut_in(key, road: Road, config, params) -> SimState:
     kind = jnp.where(idx == 0, EGO, IDM)
     lane = jnp.where(idx == 1, min(1, road.n_lanes - 1), 0)
     target = jnp.zeros(n, jnp.int32)
-    return _state(road, s, road.lane_center(lane), v, length, width, valid, kind, v, target)
+    return make_state(road, s, road.lane_center(lane), v, length, width, valid, kind, v, target)
 
 
 SCENARIO_FNS = {"random": random_traffic, "overtaking": overtaking, "cut_in": cut_in}

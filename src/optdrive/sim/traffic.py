@@ -14,8 +14,7 @@ import jax.numpy as jnp
 from optdrive.sim.neighbours import BIG, LaneNeighbours
 from optdrive.sim.road import Road
 from optdrive.sim.safety import braking_ok
-from optdrive.sim.state import EGO, IDM
-from optdrive.sim.state import SimState
+from optdrive.sim.state import EGO, IDM, SimState
 
 CENTRED = 0.3
 """A vehicle within this distance (m) of its target lane's centre takes lane decisions."""
@@ -24,13 +23,20 @@ CENTRED = 0.3
 def idm_accel(v, v_lead, gap, v_des, params):
     """IDM acceleration (m/s^2) at speed v behind a leader at bumper gap `gap` (m).
 
-    gap >= BIG / 2 means a free road. Gaps are floored at 0.1 m to stay finite.
+    gap >= BIG / 2 means a free road. Gaps are floored at 0.1 m to stay finite. Standing
+    still, the result is floored at 0 (IDM never reverses).
     """
     sqrt_ab = jnp.sqrt(params.idm_a * params.idm_b)
     s_star = params.idm_s0 + jnp.maximum(0.0, v * params.idm_T + v * (v - v_lead) / (2 * sqrt_ab))
-    free = 1.0 - (v / jnp.maximum(v_des, 0.1)) ** params.idm_delta
+    # v_des ~ 0 is a vehicle that wants to stand still (an obstacle): brake to 0, stay there
+    free = jnp.where(
+        v_des > 0.1,
+        1.0 - (v / jnp.maximum(v_des, 0.1)) ** params.idm_delta,
+        jnp.where(v > 0.0, -1.0, 0.0),
+    )
     interaction = jnp.where(gap < 0.5 * BIG, (s_star / jnp.maximum(gap, 0.1)) ** 2, 0.0)
-    return params.idm_a * (free - interaction)
+    a = params.idm_a * (free - interaction)
+    return jnp.where(v > 0.0, a, jnp.maximum(a, 0.0))
 
 
 def _take(x, idx):

@@ -1,0 +1,236 @@
+"""Gymnasium adapter: `HighwayEnv`, registered as "optdrive/Highway-v0".
+
+One environment, NumPy in and out, for code written against the Gymnasium API. The
+simulator underneath is the functional `optdrive.sim.Env`; its `reset` and `step_env` are
+jitted once per SimConfig and shared by every HighwayEnv of that config (module cache).
+
+    env = gymnasium.make("optdrive/Highway-v0", scenario="overtaking", render_mode="rgb_array")
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+The action is the ego's normalised low-level action x in [-1, 1]^2 (Delta-v, Delta-d),
+mapped onto the state-dependent safety bounds (0 = keep speed and offset).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+
+from optdrive.sim.config import EnvParams, SimConfig
+from optdrive.sim.env import Env
+
+__all__ = ["HighwayEnv"]
+
+_COMPILED: dict[SimConfig, tuple[Any, Any]] = {}
+_COMPILED_LOCK = threading.Lock()
+
+
+def _compiled(env: Env):
+    """(reset_fn, step_fn) jitted for env.config, cached at module level.
+
+    reset_fn(key, params) -> (obs, state, info)
+    step_fn(key, state, action, params) -> (key', (obs, state, reward, term, trunc, info))
+    Params are always passed explicitly, so the cached closure's defaults never matter.
+    """
+    with _COMPILED_LOCK:
+        fns = _COMPILED.get(env.config)
+        if fns is not None:
+            return fns
+
+        def extras(state):
+            return {"speed": state.v[0], "lane": env.road.lane_of(state.d[0]), "t": state.t}
+
+        def reset_fn(key, params):
+            obs, state = env.reset(key, params)
+            return obs, state, {"bounds": state.bounds, **extras(state)}
+
+        def step_fn(key, state, action, params):
+            key, sub = jax.random.split(key)
+            obs, new, r, term, trunc, info = env.step_env(sub, state, action, params)
+            return key, (obs, new, r, term, trunc, {**info, **extras(new)})
+
+        fns = (jax.jit(reset_fn), jax.jit(step_fn))
+        _COMPILED[env.config] = fns
+        return fns
+
+
+def _to_host_info(info: dict) -> dict:
+    """Info of device arrays -> Python scalars (0-d) and NumPy arrays (the rest)."""
+    out = {}
+    for k, v in info.items():
+        a = np.asarray(v)
+        out[k] = a.item() if a.ndim == 0 else a
+    return out
+
+
+class HighwayEnv(gymnasium.Env):
+    """The optdrive highway as a Gymnasium environment (single, NumPy, float32 obs).
+
+    Args:
+        render_mode: None or "rgb_array" (an (H, W, 3) uint8 bird's-eye frame on the ego).
+        scenario: initial-state distribution ("random", "overtaking", "cut_in"), used when
+            `config` is not given.
+        config: a full SimConfig (then `scenario` must be left at its default or match it,
+            and no config fields may be passed).
+        params: EnvParams (traced into the jitted step; defaults: EnvParams()).
+        **config_fields: SimConfig fields, e.g. n_vehicles=30, road="hwsim".
+
+    Observation: (obs_size,) float32, normalised to about [-1, 1] but not bounded, so the
+    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32). Reward: float in [-1, 1].
+    terminated: the ego collided; truncated: params.max_steps steps were taken.
+    Info: the simulator's info (penalties p_f, p_v, p_c, p_r, collision, dv, dd, bounds, ...)
+    plus speed, lane and t, as Python scalars and NumPy arrays.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    render_size: tuple[int, int] = (640, 320)
+    """(width, height) in pixels of the rgb_array frames."""
+    render_width_m: float = 120.0
+    """Width (m) of road shown in a frame."""
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        scenario: str = "random",
+        config: SimConfig | None = None,
+        params: EnvParams | None = None,
+        **config_fields,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r}: must be None or one of "
+                f"{self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
+        self._env = self._make_sim(scenario, config, params, config_fields)
+        self._reset_fn, self._step_fn = _compiled(self._env)
+        # params as device arrays once: no per-step conversion of ~60 Python scalars
+        self._params = jax.device_put(self._env.default_params)
+        dt = self._env.config.dt
+        if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
+            self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
+
+        n = self._env.obs_size
+        self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._state = None
+        self._key = None
+        self._last_reward: float | None = None
+
+    @staticmethod
+    def _make_sim(scenario, config, params, config_fields) -> Env:
+        """The functional Env (kept separate so later keywords can extend the constructor)."""
+        if config is not None:
+            if config_fields:
+                raise ValueError(
+                    f"config: pass either config or SimConfig fields, not both "
+                    f"({sorted(config_fields)})"
+                )
+            if scenario not in ("random", config.scenario):
+                raise ValueError(
+                    f"scenario={scenario!r}: differs from config.scenario={config.scenario!r}; "
+                    "set it in the config"
+                )
+        else:
+            config = SimConfig(scenario=scenario, **config_fields)
+        return Env(config, params)
+
+    # ---- properties -----------------------------------------------------------------------
+    @property
+    def sim(self) -> Env:
+        """The functional environment underneath."""
+        return self._env
+
+    @property
+    def config(self) -> SimConfig:
+        return self._env.config
+
+    @property
+    def params(self) -> EnvParams:
+        return self._params
+
+    @property
+    def state(self):
+        """The current SimState (device arrays), None before the first reset."""
+        return self._state
+
+    # ---- API ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. Same seed -> same episode (Gymnasium's np_random conventions).
+
+        options: {"params": EnvParams} replaces the parameters from this episode on.
+        """
+        super().reset(seed=seed)
+        if options and "params" in options:
+            Env(self._env.config, options["params"])  # validates; raises ValueError
+            self._params = jax.device_put(options["params"])
+        words = self.np_random.integers(0, 2**32, size=(2, 2), dtype=np.uint32)
+        k_reset = jax.random.wrap_key_data(jnp.asarray(words[0]), impl="threefry2x32")
+        self._key = jax.random.wrap_key_data(jnp.asarray(words[1]), impl="threefry2x32")
+        obs, self._state, info = self._reset_fn(k_reset, self._params)
+        self._last_reward = None
+        obs, info = jax.device_get((obs, info))
+        return np.asarray(obs, np.float32), _to_host_info(info)
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("HighwayEnv.step: call reset() before step()")
+        a = self._check_action(action)
+        self._key, out = self._step_fn(self._key, self._state, a, self._params)
+        obs, self._state, r, term, trunc, info = out
+        obs, r, term, trunc, info = jax.device_get((obs, r, term, trunc, info))
+        self._last_reward = float(r)
+        return (
+            np.asarray(obs, np.float32),
+            self._last_reward,
+            bool(term),
+            bool(trunc),
+            _to_host_info(info),
+        )
+
+    @staticmethod
+    def _check_action(action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float32)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"action={action!r}: not convertible to a float32 array ({e})") from e
+        if a.shape != (2,):
+            raise ValueError(
+                f"action: expected shape (2,) (Delta-v, Delta-d in [-1, 1]), got shape "
+                f"{a.shape}: {action!r}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: must be finite, got {a.tolist()} (shape {a.shape})")
+        return a
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "HighwayEnv.render: no render_mode was set; pass render_mode='rgb_array'"
+            )
+            return None
+        if self._state is None:
+            raise RuntimeError("HighwayEnv.render: call reset() before render()")
+        from optdrive.viz.render import render_frame
+
+        info = None if self._last_reward is None else {"reward": self._last_reward}
+        return render_frame(
+            self._env,
+            self._state,
+            self._params,
+            width_m=self.render_width_m,
+            size=self.render_size,
+            info=info,
+        )
+
+    def close(self):
+        self._state = None
+        self._key = None

@@ -1,0 +1,112 @@
+"""Write RGB frames to a GIF (Pillow, through imageio) or an MP4 (imageio-ffmpeg).
+
+The file appears atomically: frames go to a temporary file in the target's folder, which
+then replaces the target (os.replace), so a reader never sees a half-written video.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["VIDEO_EXTENSIONS", "check_video_path", "write_video"]
+
+VIDEO_EXTENSIONS = (".gif", ".mp4")
+
+
+def check_video_path(path) -> Path:
+    """`path` as a Path after checking its extension and, for MP4, that ffmpeg is there.
+
+    Raises ValueError for an unknown extension and ImportError for MP4 without
+    imageio-ffmpeg, before any frame is rendered.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in VIDEO_EXTENSIONS:
+        raise ValueError(
+            f"path={str(path)!r}: unknown video extension {ext!r}; use one of {VIDEO_EXTENSIONS}"
+        )
+    if ext == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise ImportError(
+            f"writing {str(path)!r}: MP4 output needs the imageio-ffmpeg package; install it "
+            "with `pip install 'optdrive[video]'` (or write a .gif instead)"
+        )
+    return path
+
+
+def _checked(frames: Iterable, first_shape: list):
+    """Yield frames as (H, W, 3) uint8 arrays of one shape; raise ValueError otherwise."""
+    for i, frame in enumerate(frames):
+        a = np.asarray(frame)
+        if a.dtype != np.uint8 or a.ndim != 3 or a.shape[-1] != 3:
+            raise ValueError(
+                f"frames[{i}]: expected an (H, W, 3) uint8 array, got shape {a.shape} "
+                f"dtype {a.dtype}"
+            )
+        if not first_shape:
+            first_shape.append(a.shape)
+        elif a.shape != first_shape[0]:
+            raise ValueError(
+                f"frames[{i}]: shape {a.shape} differs from the first frame's {first_shape[0]}"
+            )
+        yield a
+
+
+def write_video(frames: Iterable, path, fps: float = 10) -> Path:
+    """Write `frames` (an iterable of (H, W, 3) uint8 arrays, streamed) to `path`.
+
+    The extension picks the format: .gif (Pillow; identical consecutive frames are merged
+    by Pillow into one longer frame) or .mp4 (H.264 via imageio-ffmpeg, the `video` extra).
+    Returns the path written.
+    """
+    path = check_video_path(path)
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps={fps!r}: must be a finite number > 0")
+    folder = path.parent
+    if not folder.is_dir():
+        raise FileNotFoundError(f"path={str(path)!r}: folder {str(folder)!r} does not exist")
+    ext = path.suffix.lower()
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.stem}.", suffix=f".tmp{ext}")
+    os.close(fd)
+    shape: list = []
+    try:
+        if ext == ".gif":
+            _write_gif(_checked(frames, shape), tmp, fps)
+        else:
+            _write_mp4(_checked(frames, shape), tmp, fps)
+        if not shape:
+            raise ValueError("frames: no frames to write")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def _write_gif(frames, tmp: str, fps: float) -> None:
+    import imageio.v3 as iio
+
+    duration = 1000.0 / fps  # ms per frame (Pillow rounds to 10 ms)
+    with iio.imopen(tmp, "w", plugin="pillow", extension=".gif") as f:
+        for frame in frames:
+            f.write(frame, duration=duration, loop=0)
+
+
+def _write_mp4(frames, tmp: str, fps: float) -> None:
+    import imageio.v2 as iio2
+
+    # macro_block_size=2: H.264 in yuv420p needs even sizes, not multiples of 16
+    writer = iio2.get_writer(
+        tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=2
+    )
+    try:
+        for frame in frames:
+            writer.append_data(frame)
+    finally:
+        writer.close()

@@ -1,0 +1,120 @@
+"""Safety bounds against a NumPy reference and the braking criterion; sigma_pwl."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.road import make_road
+from optdrive.sim.safety import ego_bounds, gap_scale, sigma_pwl, sigma_pwl_inv
+from optdrive.sim.scenarios import make_state
+
+P = EnvParams()
+CFG = SimConfig(n_vehicles=16)
+ROAD = make_road(CFG)
+DMAX = CFG.d_max
+
+
+def random_state(rng, n=16):
+    s = rng.uniform(0, 250.0, n)
+    s[0] = 120.0
+    d = rng.uniform(0.95, ROAD.width - 0.95, n)
+    arrays = (
+        s,
+        d,
+        rng.uniform(0, 35, n),
+        rng.uniform(4, 5, n),
+        rng.uniform(1.6, 2.1, n),
+        rng.uniform(size=n) < 0.8,
+        np.ones(n, np.int32),
+        np.full(n, 30.0),
+        np.zeros(n, np.int32),
+    )
+    arrays[5][0] = True
+    return make_state(ROAD, *(np.asarray(x) for x in arrays))
+
+
+def reference_bounds(state):
+    x = jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), state)
+    b, xs, L = P.brake_b, P.x_safe, ROAD.length
+    se, de, ve, le, we = x.s[0], x.d[0], x.v[0], x.length[0], x.width[0]
+    v_hi = np.sqrt(2 * b * (DMAX - le / 2 - xs))
+    v_lo, d_lo, d_hi = 0.0, we / 2 + P.margin_d, ROAD.width - we / 2 - P.margin_d
+    for j in range(1, len(x.s)):
+        if not x.valid[j]:
+            continue
+        ds = (x.s[j] - se) % L
+        ds = (ds - L if ds > L / 2 else ds) * gap_scale(ROAD)
+        if abs(ds) > DMAX:
+            continue
+        gap = abs(ds) - (le + x.length[j]) / 2
+        half_w = (we + x.width[j]) / 2 + P.margin_d
+        ahead = ds >= 0
+        if abs(x.d[j] - de) < half_w:
+            if ahead:
+                v_hi = min(v_hi, np.sqrt(max(0, 2 * b * (gap - xs) + x.v[j] ** 2)))
+            else:
+                v_lo = max(v_lo, np.sqrt(max(0, x.v[j] ** 2 - 2 * b * (gap - xs))))
+            continue
+        vf, vl = (ve, x.v[j]) if ahead else (x.v[j], ve)
+        if min(gap, gap + (vl**2 - vf**2) / (2 * b)) < xs:
+            if x.d[j] > de:
+                d_hi = min(d_hi, x.d[j] - half_w)
+            else:
+                d_lo = max(d_lo, x.d[j] + half_w)
+    dv_hi = max(min(v_hi - P.margin_v, P.v_max) - ve, -ve)
+    dv_lo = max((v_lo + P.margin_v if v_lo > 0 else 0.0) - ve, -ve)
+    dv_lo = min(dv_lo, dv_hi)
+    dd_lo, dd_hi = d_lo - de, d_hi - de
+    if dd_lo > dd_hi:
+        dd_lo = dd_hi = float(np.clip(0.0, dd_hi, dd_lo))
+    return np.array([dv_lo, dv_hi, dd_lo, dd_hi])
+
+
+_bounds = jax.jit(lambda st: jnp.stack(ego_bounds(ROAD, P, st, DMAX)))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_bounds_match_reference(seed):
+    state = random_state(np.random.default_rng(seed))
+    np.testing.assert_allclose(np.asarray(_bounds(state)), reference_bounds(state), atol=2e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_speed_upper_bound_satisfies_braking_criterion(seed):
+    state = random_state(np.random.default_rng(seed))
+    dv_lo, dv_hi, _, _ = np.asarray(_bounds(state))
+    x = jax.tree_util.tree_map(np.asarray, state)
+    vf = x.v[0] + dv_hi
+    assert dv_lo <= dv_hi + 1e-6
+    assert vf >= -1e-5 and vf <= P.v_max + 1e-4
+    if vf <= 1e-4:
+        return  # braking to standstill is always allowed
+    L = ROAD.length
+    for j in range(1, len(x.s)):
+        ds = ((x.s[j] - x.s[0]) % L) * gap_scale(ROAD)
+        overlap = abs(x.d[j] - x.d[0]) < (x.width[0] + x.width[j]) / 2
+        if not x.valid[j] or not overlap or ds > DMAX:
+            continue
+        gap = ds - (x.length[0] + x.length[j]) / 2
+        # the speed term of the criterion, with the margin to spare (a gap already below
+        # x_safe is unsafe at any speed and is left to the bounds' other terms)
+        crit = gap + (x.v[j] ** 2 - (vf + P.margin_v) ** 2) / (2 * P.brake_b)
+        assert crit >= P.x_safe - 1e-2, (j, gap, vf, x.v[j])
+
+
+def test_sigma_pwl_maps_ends_and_reference():
+    lo, hi = jnp.array(-3.0), jnp.array(2.0)
+    np.testing.assert_allclose(
+        sigma_pwl(jnp.array([-1.0, 0.0, 1.0]), lo, hi), [-3, 0, 2], atol=1e-6
+    )
+    # 0 outside the bounds: the reference is clipped eps inside
+    out = sigma_pwl(jnp.array([-1.0, 0.0, 1.0]), jnp.array(1.0), jnp.array(4.0))
+    np.testing.assert_allclose(out, [1.0, 1.01, 4.0], atol=1e-6)
+    x = jnp.linspace(-1, 1, 41)
+    np.testing.assert_allclose(sigma_pwl_inv(sigma_pwl(x, lo, hi), lo, hi), x, atol=1e-5)
+    assert float(sigma_pwl_inv(jnp.array(9.0), lo, hi)) == 1.0

@@ -1,0 +1,88 @@
+"""IDM and MOBIL behaviour in the simulator."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import optdrive
+from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.neighbours import lane_neighbours
+from optdrive.sim.traffic import traffic_actions
+
+from .helpers import build
+
+P = EnvParams()
+
+
+def _run(env, state, steps):
+    state = env.with_bounds(state, P)
+
+    def body(st, _):
+        _, st, *_ = env.step_env(jax.random.PRNGKey(0), st, jnp.zeros(2), P)
+        return st, st
+
+    _, traj = jax.jit(lambda st: jax.lax.scan(body, st, None, length=steps))(state)
+    return jax.tree_util.tree_map(np.asarray, traj)
+
+
+def test_idm_free_road_tends_to_desired_speed():
+    env = optdrive.make(
+        config=SimConfig(road="straight", n_lanes=1, n_vehicles=2, scenario="overtaking")
+    )
+    # the ego cruises 500 m ahead at 25 m/s so the ring road stays free for vehicle 1
+    state = build(env.road, [{"s": 1500.0, "v": 25.0}, {"s": 1000.0, "v": 15.0, "v_des": 25.0}])
+    traj = _run(env, state, 600)
+    v = traj.v[:, 1]
+    assert abs(v[-1] - 25.0) < 0.3
+    assert np.all(np.diff(v) >= -1e-4) and v.max() <= 25.0 + 1e-3
+
+
+def test_idm_stops_behind_standstill_obstacle_at_s0_or_more():
+    env = optdrive.make(
+        config=SimConfig(road="straight", n_lanes=1, n_vehicles=3, scenario="overtaking")
+    )
+    vehicles = [
+        {"s": 0.0, "v": 0.0},
+        {"s": 900.0, "v": 25.0, "v_des": 30.0},
+        {"s": 1000.0, "v": 0.0, "v_des": 0.0},
+    ]
+    traj = _run(env, build(env.road, vehicles), 900)
+    gap = traj.s[:, 2] - traj.s[:, 1] - 0.5 * (traj.length[:, 1] + traj.length[:, 2])
+    assert gap.min() >= P.idm_s0 - 1e-3
+    # IDM creeps towards s0 asymptotically: nearly stopped, close to s0, never below it
+    assert traj.v[-1, 1] < 0.2 and gap[-1] < P.idm_s0 + 1.0
+    assert abs(traj.s[-1, 2] - 1000.0) < 1e-3  # the obstacle did not move
+
+
+ENV3 = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
+
+
+def _targets(vehicles, params=P):
+    state = build(ENV3.road, vehicles, n=4)
+    nb = lane_neighbours(ENV3.road, state)
+    _, _, tgt = traffic_actions(ENV3.road, params, state, nb)
+    return np.asarray(tgt)
+
+
+EGO_FAR = {"s": 1500.0, "lane": 2, "v": 25.0}
+SLOW = {"s": 530.0, "lane": 0, "v": 15.0, "v_des": 15.0}
+
+
+def test_mobil_changes_lane_when_it_gains():
+    me = {"s": 500.0, "lane": 0, "v": 25.0, "v_des": 30.0}
+    assert _targets([EGO_FAR, me, SLOW])[1] == 1
+
+
+def test_mobil_refuses_when_new_follower_would_brake_harder_than_b_safe():
+    me = {"s": 500.0, "lane": 0, "v": 25.0, "v_des": 30.0}
+    fast = {"s": 480.0, "lane": 1, "v": 35.0, "v_des": 35.0}
+    assert _targets([EGO_FAR, me, SLOW, fast])[1] == 0
+    # an impolite driver (p = 0) still refuses; with a lax b_safe it changes: b_safe decides
+    selfish = P.replace(mobil_p=0.0)
+    assert _targets([EGO_FAR, me, SLOW, fast], selfish)[1] == 0
+    assert _targets([EGO_FAR, me, SLOW, fast], selfish.replace(mobil_b_safe=1e4))[1] == 1
+
+
+def test_mobil_keeps_right_on_a_free_road():
+    me = {"s": 500.0, "lane": 1, "v": 30.0, "v_des": 30.0}
+    assert _targets([EGO_FAR, me])[1] == 0

@@ -1,0 +1,98 @@
+"""Analytic checks of the road-frame kinematic bicycle model and the controllers."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.road import make_road
+from optdrive.sim.vehicle import (
+    lateral_control,
+    longitudinal_control,
+    rk4_step,
+    slip_angle,
+)
+
+P = EnvParams()
+STRAIGHT = make_road(SimConfig(road="straight"))
+CIRCUIT = make_road(SimConfig(road="circuit"))
+DT = 0.1
+
+
+def _integrate(road, x, a, delta, length, steps, dt=DT):
+    def body(x, _):
+        x = rk4_step(road, *x, a, delta, length, P.lr_frac, dt)
+        return x, x
+
+    _, traj = jax.lax.scan(body, x, None, length=steps)
+    return [np.asarray(t) for t in traj]
+
+
+def test_straight_drive_travels_v_times_t():
+    v0 = 27.0
+    x = (jnp.array(10.0), jnp.array(5.4), jnp.array(0.0), jnp.array(v0))
+    s, d, g, v = _integrate(STRAIGHT, x, 0.0, 0.0, 4.5, steps=300)
+    travelled = np.unwrap(s, period=STRAIGHT.length)[-1] - 10.0
+    assert abs(travelled - v0 * 30.0) < 1e-2 * v0
+    np.testing.assert_allclose(d, 5.4, atol=1e-4)
+    np.testing.assert_allclose(v, v0, atol=1e-4)
+
+
+def test_constant_steering_follows_bicycle_circle():
+    """On a straight road frame the global frame is (s, d'); radius R = l_r / sin(beta)."""
+    length, delta, v0 = 4.5, 0.05, 10.0
+    x = (jnp.array(500.0), jnp.array(5.4), jnp.array(0.0), jnp.array(v0))
+    s, d, _, _ = _integrate(STRAIGHT, x, 0.0, delta, length, steps=400)
+    px, py = s.astype(np.float64), d.astype(np.float64)
+    # algebraic circle fit: x^2 + y^2 + D x + E y + F = 0
+    A = np.stack([px, py, np.ones_like(px)], axis=1)
+    sol, *_ = np.linalg.lstsq(A, -(px**2 + py**2), rcond=None)
+    cx, cy = -sol[0] / 2, -sol[1] / 2
+    radius = np.sqrt(cx**2 + cy**2 - sol[2])
+    beta = float(slip_angle(delta, P.lr_frac))
+    expected = P.lr_frac * length / np.sin(beta)
+    assert abs(radius - expected) / expected < 0.01
+
+
+def test_lane_keeping_on_curve_holds_offset():
+    """delta_nom keeps a vehicle on its lane through a half circle (road-frame exactness)."""
+    length = 4.5
+    s, d, g, v = jnp.array(200.0), jnp.array(9.0), jnp.array(0.0), jnp.array(30.0)
+    ds = []
+    for _ in range(150):
+        delta = lateral_control(0.0, CIRCUIT, s, d, g, v, length, P, DT)
+        s, d, g, v = rk4_step(CIRCUIT, s, d, g, v, 0.0, delta, length, P.lr_frac, DT)
+        ds.append(float(d))
+    assert np.max(np.abs(np.array(ds) - 9.0)) < 0.05
+
+
+def _track(v_target=None, d_target=None, v0=20.0, d0=1.8, steps=150):
+    s, d, g, v = jnp.array(0.0), jnp.array(d0), jnp.array(0.0), jnp.array(v0)
+    vs, dd = [], []
+    for _ in range(steps):
+        a = longitudinal_control((v_target if v_target is not None else v) - v, v, P, DT)
+        ref = d_target if d_target is not None else d
+        delta = lateral_control(ref - d, STRAIGHT, s, d, g, v, 4.5, P, DT)
+        s, d, g, v = rk4_step(STRAIGHT, s, d, g, v, a, delta, 4.5, P.lr_frac, DT)
+        vs.append(float(v))
+        dd.append(float(d))
+    return np.array(vs), np.array(dd)
+
+
+def test_longitudinal_step_response_settles_without_oscillation():
+    for v0, vt in [(20.0, 25.0), (28.0, 22.0)]:
+        vs, _ = _track(v_target=vt, v0=v0, steps=60)
+        err = (vt - vs) * np.sign(vt - v0)
+        assert np.all(err >= -1e-4), "overshoot"
+        assert np.all(np.diff(err) <= 1e-5), "not monotone"
+        assert abs(vs[-1] - vt) < 0.02
+        accel = np.abs(np.diff(np.concatenate([[v0], vs]))) / DT
+        assert accel.max() <= P.accel_max + 1e-3
+
+
+def test_lateral_step_response_settles_without_oscillation():
+    for v0 in (10.0, 30.0):
+        _, dd = _track(d_target=5.4, v0=v0, d0=1.8, steps=200)
+        assert dd.max() <= 5.4 + 0.02, f"overshoot at {v0} m/s: {dd.max() - 5.4:.3f} m"
+        assert np.all(np.diff(dd) >= -1e-4), "not monotone"
+        assert abs(dd[-1] - 5.4) < 0.02
