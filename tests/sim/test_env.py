@@ -160,3 +160,22 @@ def test_batched_reset_and_step_vmap():
     _, st = jax.vmap(ENV.reset)(keys, params)
     counts = np.asarray(st.valid.sum(-1))
     assert np.all(np.diff(counts) >= 0) and counts[-1] > counts[0]
+
+
+def test_step_batch_equals_vmapped_step():
+    """The cond-based batched auto-reset gives what vmapping `step` gives, resets included."""
+    params = P.replace(max_steps=3)  # force resets within a few steps
+    keys = jax.random.split(jax.random.PRNGKey(4), 5)
+    _, state = ENV.reset_batch(keys, params)
+    vstep = jax.jit(jax.vmap(ENV.step, in_axes=(0, 0, 0, None)))
+    bstep = jax.jit(ENV.step_batch)
+    sa = sb = state
+    for t in range(5):
+        ks = jax.random.split(jax.random.PRNGKey(10 + t), 5)
+        a = jax.random.uniform(jax.random.PRNGKey(20 + t), (5, 2), minval=-1, maxval=1)
+        oa, sa, ra, ta, ua, _ = vstep(ks, sa, a, params)
+        ob, sb, rb, tb, ub, _ = bstep(ks, sb, a, params)
+        np.testing.assert_allclose(np.asarray(oa), np.asarray(ob), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(ra), np.asarray(rb), atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(ua), np.asarray(ub))
+    assert int(np.asarray(sa.t).max()) <= 3

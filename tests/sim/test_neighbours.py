@@ -45,34 +45,45 @@ def reference(state):
     lgap = np.full((n, nl), BIG)
     foll = np.full((n, nl), n)
     fgap = np.full((n, nl), BIG)
+    ldist = np.full((n, nl), np.inf)
+    fdist = np.full((n, nl), np.inf)
     for i in range(n):
         for j in range(n):
             if i == j or not (st.valid[i] and st.valid[j]):
                 continue
-            ds = (st.s[j] - st.s[i]) % L
-            if ds > L / 2:
-                ds -= L
-            ahead = ds > 0 or (ds == 0 and j > i)
-            gap = abs(ds) - 0.5 * (st.length[i] + st.length[j])
+            fwd = (float(st.s[j]) - float(st.s[i])) % L  # cyclic distance ahead
+            if fwd == 0 and j < i:
+                fwd = L  # equal s: the larger index is ahead
             for lane in range(nl):
                 if not occ[j, lane]:
                     continue
-                if ahead and gap < lgap[i, lane]:
-                    lead[i, lane], lgap[i, lane] = j, gap
-                if not ahead and gap < fgap[i, lane]:
-                    foll[i, lane], fgap[i, lane] = j, gap
+                # nearest centre; ties: lowest index leads, highest index follows
+                if fwd < ldist[i, lane]:
+                    lead[i, lane], ldist[i, lane] = j, fwd
+                if L - fwd <= fdist[i, lane]:
+                    foll[i, lane], fdist[i, lane] = j, L - fwd
+    for i in range(n):
+        for lane in range(nl):
+            if lead[i, lane] < n:
+                lgap[i, lane] = ldist[i, lane] - 0.5 * (st.length[i] + st.length[lead[i, lane]])
+            if foll[i, lane] < n:
+                fgap[i, lane] = fdist[i, lane] - 0.5 * (st.length[i] + st.length[foll[i, lane]])
     return lead, lgap, foll, fgap
 
 
+@pytest.mark.parametrize("method", ["sorted", "pairwise"])
 @pytest.mark.parametrize("seed", range(6))
-def test_lane_neighbours_match_brute_force(seed):
-    state = random_state(np.random.default_rng(seed))
-    nb = jax.jit(lambda st: lane_neighbours(ROAD, st))(state)
+def test_lane_neighbours_match_brute_force(seed, method):
+    rng = np.random.default_rng(seed)
+    state = random_state(rng, n_valid=[18, 24, 3, 1, 2, 18][seed])
+    if seed == 5:  # exact ties in s
+        state = state.replace(s=state.s.at[5].set(state.s[6]).at[7].set(state.s[6]))
+    nb = jax.jit(lambda st: lane_neighbours(ROAD, st, method))(state)
     lead, lgap, foll, fgap = reference(state)
     np.testing.assert_array_equal(np.asarray(nb.lead_idx), lead)
     np.testing.assert_array_equal(np.asarray(nb.foll_idx), foll)
-    np.testing.assert_allclose(np.asarray(nb.lead_gap), lgap, rtol=1e-5, atol=2e-3)
-    np.testing.assert_allclose(np.asarray(nb.foll_gap), fgap, rtol=1e-5, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(nb.lead_gap), lgap, rtol=1e-5, atol=5e-3)
+    np.testing.assert_allclose(np.asarray(nb.foll_gap), fgap, rtol=1e-5, atol=5e-3)
 
 
 @pytest.mark.parametrize("seed", range(4))

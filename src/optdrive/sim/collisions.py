@@ -34,14 +34,20 @@ def ego_collision(road: Road, state: SimState):
     return jnp.any(hit) | off_road(road, state)[0]
 
 
-def other_collisions(road: Road, state: SimState):
-    """() int32: pairs of other (non-ego) vehicles whose boxes overlap, plus off-road ones."""
+def colliding(road: Road, state: SimState, lead_idx):
+    """(N,) bool: a valid vehicle whose box overlaps a lane leader's box, or is off the road.
+
+    `lead_idx` (N, n_lanes) are leaders per lane (from neighbours.lane_neighbours, index N
+    where none). Two boxes that overlap share a lane and are adjacent in it, so checking
+    leaders finds every collision in O(N * lanes) instead of O(N^2). Leaders found one
+    step earlier are used for the new positions (vehicles move < 4 m per step).
+    """
+    n = state.n
     lon, lat = half_extents(state)
-    ds = road.delta_s(state.s[:, None], state.s[None, :])
-    hit = (jnp.abs(ds) < lon[:, None] + lon[None, :]) & (
-        jnp.abs(state.d[:, None] - state.d[None, :]) < lat[:, None] + lat[None, :]
+    j = jnp.minimum(lead_idx, n - 1)
+    has = lead_idx < n
+    ds = road.delta_s(state.s[:, None], state.s[j])
+    hit = (jnp.abs(ds) < lon[:, None] + lon[j]) & (
+        jnp.abs(state.d[:, None] - state.d[j]) < lat[:, None] + lat[j]
     )
-    idx = jnp.arange(state.n)
-    other = state.valid & (idx != 0)
-    pairs = hit & other[:, None] & other[None, :] & (idx[:, None] < idx[None, :])
-    return jnp.sum(pairs, dtype=jnp.int32) + jnp.sum(off_road(road, state) & other, dtype=jnp.int32)
+    return state.valid & (jnp.any(hit & has, axis=1) | off_road(road, state))

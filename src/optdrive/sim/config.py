@@ -39,6 +39,8 @@ class SimConfig:
     """Sensing range D_MAX (m); empty observation slots hold phantoms at +-D_MAX."""
     n_obs_vehicles: int = 2
     """Nearest vehicles observed ahead and behind in each observed lane."""
+    neighbours: str = "sorted"
+    """Neighbour search: 'sorted' (one ordering per step) or 'pairwise' (masked minima)."""
 
     def __post_init__(self):
         from optdrive.sim.road import ROAD_PRESETS
@@ -52,6 +54,12 @@ class SimConfig:
         _require(self.n_obs_vehicles >= 1, "n_obs_vehicles", self.n_obs_vehicles, "must be >= 1")
         _require(
             self.road in ROAD_PRESETS, "road", self.road, f"must be one of {sorted(ROAD_PRESETS)}"
+        )
+        _require(
+            self.neighbours in ("sorted", "pairwise"),
+            "neighbours",
+            self.neighbours,
+            "must be 'sorted' or 'pairwise'",
         )
         _require(
             self.scenario in SCENARIOS, "scenario", self.scenario, f"must be one of {SCENARIOS}"

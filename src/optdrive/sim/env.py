@@ -91,7 +91,7 @@ class Env:
         action = jnp.where(invalid, self.emergency_action(state, params), action)
         dv_e, dd_e = self.action_to_reference(state, action, params)
 
-        nb = lane_neighbours(road, state)
+        nb = lane_neighbours(road, state, cfg.neighbours)
         dv, dd, tgt = traffic_actions(road, params, state, nb)
         is_ego = jnp.arange(state.n) == 0
         dv = jnp.where(is_ego, dv_e, dv)
@@ -119,8 +119,14 @@ class Env:
             t=state.t + 1,
         )
         collided = collisions.ego_collision(road, new)
-        n_other = collisions.other_collisions(road, new)
-        new = new.replace(other_collisions=state.other_collisions + n_other, ego_collided=collided)
+        # collision events of other vehicles: the step in which a vehicle starts to overlap
+        hit = collisions.colliding(road, new, nb.lead_idx) & ~is_ego
+        n_other = jnp.sum(hit & ~state.colliding, dtype=jnp.int32)
+        new = new.replace(
+            other_collisions=state.other_collisions + n_other,
+            colliding=hit,
+            ego_collided=collided,
+        )
         new = self.with_bounds(new, params)
         comps = reward_components(road, params, new, cfg.d_max)
         r = reward(params, comps, collided)
@@ -152,6 +158,46 @@ class Env:
         state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state_r, new)
         obs = jnp.where(done, obs_r, obs)
         return obs, state, r, term, trunc, info
+
+    def reset_batch(self, keys, params: EnvParams | None = None):
+        """Reset a batch: keys (B, 2) -> (obs (B, obs_size), states with leading axis B)."""
+        params = self._default_params if params is None else params
+        return jax.vmap(self.reset, in_axes=(0, _params_axes(params)))(keys, params)
+
+    def step_batch(self, keys, states: SimState, actions, params: EnvParams | None = None):
+        """`step` over a batch (B,), resetting only on steps where some episode ended.
+
+        Same results as vmapping `step`, but the resets run under one `lax.cond` on
+        any(done), so the (rare) reset costs nothing on other steps. Under a further vmap
+        (e.g. over seeds) the cond becomes a select and the saving is lost.
+        `params` may be shared (scalar leaves) or batched (leading axis B).
+        """
+        params = self._default_params if params is None else params
+        axes = _params_axes(params)
+        ks = jax.vmap(jax.random.split)(keys)
+        key_step, key_reset = ks[:, 0], ks[:, 1]
+        step = jax.vmap(self.step_env, in_axes=(0, 0, 0, axes))
+        obs, new, r, term, trunc, info = step(key_step, states, actions, params)
+        done = term | trunc
+        info = {**info, "final_obs": obs}
+
+        def reset_done(operand):
+            obs, new = operand
+            obs_r, state_r = jax.vmap(self.reset, in_axes=(0, axes))(key_reset, params)
+
+            def pick(a, b):
+                return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+
+            return pick(obs_r, obs), jax.tree_util.tree_map(pick, state_r, new)
+
+        obs, new = jax.lax.cond(jnp.any(done), reset_done, lambda o: o, (obs, new))
+        return obs, new, r, term, trunc, info
+
+
+def _params_axes(params: EnvParams):
+    """vmap axes for params: None when every leaf is a scalar, else 0 (batched params)."""
+    leaves = jax.tree_util.tree_leaves(params)
+    return None if all(jnp.ndim(x) == 0 for x in leaves) else 0
 
 
 def make(scenario: str = "random", config: SimConfig | None = None, **config_fields) -> Env:

@@ -1,12 +1,16 @@
 """Nearest vehicles ahead and behind, per lane, on a closed road (wrap-around included).
 
-Masked pairwise gaps: one (N, N) matrix of signed arc lengths per environment, reduced
-with masked minima per lane. No search per query and no Python loop over vehicles.
-Indices are recovered with a second masked minimum (argmin is slow on CPU XLA).
+Two implementations with the same semantics (see `lane_neighbours`):
+- "pairwise": an (N, N) matrix of cyclic distances reduced with masked minima per lane
+  (indices by a second masked minimum: argmin is slow on CPU XLA);
+- "sorted": one ordering of the vehicles per step, shared by every query, with cumulative
+  min / max scans per lane. `optdrive bench sim --neighbours` compares them.
+No search per query and no Python loop over vehicles in either.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -37,39 +41,143 @@ def occupancy(road: Road, state: SimState):
 
 
 def pair_geometry(road: Road, state: SimState):
-    """Signed arc length ds[i, j] from i to j, bumper gap |ds| - (L_i + L_j)/2, ahead mask.
+    """Cyclic distances between vehicles on the loop, each (N, N) (m).
 
-    Each of shape (N, N). Ties (ds == 0) count as ahead for the larger index, so every
-    pair is ordered consistently.
+    ahead[i, j] in [0, L): arc length from i forward to j; behind[i, j] = L - ahead[i, j].
+    Vehicles are ordered by (s, index), so for equal s the larger index is ahead at 0.
+    Also returns the sum of half lengths and the mask of valid, distinct pairs.
     """
-    n = state.n
-    ds = road.delta_s(state.s[:, None], state.s[None, :])
+    n, length = state.n, road.length
     idx = jnp.arange(n)
-    ahead = (ds > 0.0) | ((ds == 0.0) & (idx[None, :] > idx[:, None]))
-    gap = jnp.abs(ds) - 0.5 * (state.length[:, None] + state.length[None, :])
+    f = state.s[None, :] - state.s[:, None]
+    f = jnp.where(f < 0.0, f + length, f)
+    tie_behind = (f == 0.0) & (idx[None, :] < idx[:, None])
+    ahead = jnp.where(tie_behind, length, f)
+    behind = length - ahead
+    half = 0.5 * (state.length[:, None] + state.length[None, :])
     pair = state.valid[:, None] & state.valid[None, :] & (idx[:, None] != idx[None, :])
-    return ds, gap, ahead, pair
+    return ahead, behind, half, pair
 
 
-def _masked_nearest(gap, mask, axis):
-    """Min of `gap` where `mask` along `axis`, and the first index reaching it (N if none)."""
+def _masked_nearest(gap, mask, axis, last=False):
+    """Min of `gap` where `mask` along `axis`, and the first (or last) index reaching it.
+
+    The index is N where the mask is empty.
+    """
     n = gap.shape[axis]
     best = jnp.min(jnp.where(mask, gap, BIG), axis=axis)
     idx = jnp.arange(n).reshape([-1 if a == axis else 1 for a in range(gap.ndim)])
     hit = mask & (gap == jnp.expand_dims(best, axis))
-    first = jnp.min(jnp.where(hit, idx, n), axis=axis)
-    return first.astype(jnp.int32), best
+    if last:
+        pick = jnp.max(jnp.where(hit, idx, -1), axis=axis)
+        pick = jnp.where(pick < 0, n, pick)
+    else:
+        pick = jnp.min(jnp.where(hit, idx, n), axis=axis)
+    return pick.astype(jnp.int32), best
 
 
-def lane_neighbours(road: Road, state: SimState) -> LaneNeighbours:
+def lane_neighbours_pairwise(road: Road, state: SimState) -> LaneNeighbours:
+    """Leader and follower of each vehicle in each lane: masked minima over (N, N, lanes).
+
+    The leader is the occupant of the lane with the nearest centre ahead along the loop
+    (any distance), the follower the nearest behind; with one other occupant it is both.
+    Equal distances resolve as in the (s, index) order: the lowest index leads, the
+    highest index follows.
+    """
+    ahead, behind, half, pair = pair_geometry(road, state)
+    m = pair[:, :, None] & occupancy(road, state)[None, :, :]  # (N_i, N_j, L)
+    lead_idx, lead_d = _masked_nearest(ahead[:, :, None], m, axis=1)
+    foll_idx, foll_d = _masked_nearest(behind[:, :, None], m, axis=1, last=True)
+    n = state.n
+    own = 0.5 * state.length[:, None]
+    lead_gap = lead_d - own - 0.5 * state.length[jnp.minimum(lead_idx, n - 1)]
+    foll_gap = foll_d - own - 0.5 * state.length[jnp.minimum(foll_idx, n - 1)]
+    return _finish(state, lead_idx, lead_gap, foll_idx, foll_gap)
+
+
+def _finish(state, lead_idx, lead_gap, foll_idx, foll_gap) -> LaneNeighbours:
+    """Mask out missing neighbours (and invalid vehicles): index N, gap BIG."""
+    n = state.n
+    has_l = state.valid[:, None] & (lead_idx < n)
+    has_f = state.valid[:, None] & (foll_idx < n)
+    return LaneNeighbours(
+        lead_idx=jnp.where(has_l, lead_idx, n).astype(jnp.int32),
+        lead_gap=jnp.where(has_l, lead_gap, BIG),
+        foll_idx=jnp.where(has_f, foll_idx, n).astype(jnp.int32),
+        foll_gap=jnp.where(has_f, foll_gap, BIG),
+    )
+
+
+def sort_order(state: SimState):
+    """Rank (N,) of each vehicle in the (s, index) order, and the order (N,) itself.
+
+    Ranks come from one pairwise comparison pass (cheaper than a sort on CPU at N ~ 50).
+    """
+    n = state.n
+    idx = jnp.arange(n)
+    s = state.s
+    before = (s[None, :] < s[:, None]) | (
+        (s[None, :] == s[:, None]) & (idx[None, :] < idx[:, None])
+    )
+    rank = jnp.sum(before, axis=1, dtype=jnp.int32)
+    order = jnp.zeros(n, jnp.int32).at[rank].set(idx.astype(jnp.int32))
+    return rank, order
+
+
+def lane_neighbours_sorted(road: Road, state: SimState) -> LaneNeighbours:
+    """Leader and follower of each vehicle in each lane from one ordering of the vehicles.
+
+    In (s, index) order, the leader in lane l is the next occupant of l (cyclically) and
+    the follower the previous one: a reverse cumulative min / forward cumulative max of
+    occupant positions per lane. Same semantics as lane_neighbours_pairwise.
+    """
+    n, length = state.n, road.length
+    nl = road.n_lanes
+    rank, order = sort_order(state)
+    pos = jnp.arange(n, dtype=jnp.int32)[:, None]
+    occ = occupancy(road, state)[order]  # (N sorted, L)
+    table = jnp.stack([state.s, state.length], axis=1)[order]  # (N sorted, 2)
+
+    # next occupant (reverse cummin) and previous occupant (cummax) in one associative
+    # scan: the reverse scan runs forward on flipped rows. (lax.cummin lowers to an
+    # O(N^2) reduce-window on CPU; the scan is O(N log N).)
+    fwd_min = jnp.where(occ, pos, n)[::-1]
+    fwd_max = jnp.where(occ, pos, -1)
+    is_min = jnp.arange(2 * nl) < nl
+    scanned = jax.lax.associative_scan(
+        lambda a, b: jnp.where(is_min, jnp.minimum(a, b), jnp.maximum(a, b)),
+        jnp.concatenate([fwd_min, fwd_max], axis=1),
+        axis=0,
+    )
+    nxt_incl, prv_incl = scanned[::-1, :nl], scanned[:, nl:]
+    nxt = jnp.concatenate([nxt_incl[1:], jnp.full((1, nl), n, jnp.int32)])
+    lead_wrap = nxt >= n
+    lead_pos = jnp.where(lead_wrap, nxt_incl[0:1], nxt)  # first occupant after wrapping
+    prv = jnp.concatenate([jnp.full((1, nl), -1, jnp.int32), prv_incl[:-1]])
+    foll_wrap = prv < 0
+    foll_pos = jnp.where(foll_wrap, prv_incl[-1:], prv)
+
+    both = jnp.stack([lead_pos, foll_pos], axis=-1)  # (N sorted, L, 2)
+    ok = (both >= 0) & (both < n) & (both != pos[:, :, None])  # an occupant, not oneself
+    safe = jnp.clip(both, 0, n - 1)
+    got = table[safe]  # (N sorted, L, 2, 2)
+    wrap = jnp.stack([lead_wrap, foll_wrap], axis=-1)
+    sign = jnp.array([1.0, -1.0])
+    dist = sign * (got[..., 0] - table[:, None, None, 0]) + jnp.where(wrap, length, 0.0)
+    gap = dist - 0.5 * (got[..., 1] + table[:, None, None, 1])
+    idx = jnp.where(ok, order[safe], n)
+    # back from sorted positions to vehicle indices: one gather of the stacked results
+    res = jnp.stack([gap, idx.astype(jnp.float32)], axis=-1)[rank]  # (N, L, 2, 2)
+    ids = res[..., 1].astype(jnp.int32)
+    return _finish(state, ids[..., 0], res[..., 0, 0], ids[..., 1], res[..., 1, 0])
+
+
+NEIGHBOUR_FNS = {"sorted": lane_neighbours_sorted, "pairwise": lane_neighbours_pairwise}
+
+
+def lane_neighbours(road: Road, state: SimState, method: str = "sorted") -> LaneNeighbours:
     """Leader and follower of each vehicle in each lane, by lane occupancy (see occupancy)."""
-    _, gap, ahead, pair = pair_geometry(road, state)
-    occ = occupancy(road, state)  # (N_j, L)
-    m = pair[:, :, None] & occ[None, :, :]  # (N_i, N_j, L)
-    g = gap[:, :, None]
-    lead_idx, lead_gap = _masked_nearest(g, m & ahead[:, :, None], axis=1)
-    foll_idx, foll_gap = _masked_nearest(g, m & ~ahead[:, :, None], axis=1)
-    return LaneNeighbours(lead_idx, lead_gap, foll_idx, foll_gap)
+    return NEIGHBOUR_FNS[method](road, state)
 
 
 def nearest_in_lanes(road: Road, state: SimState, lanes, k: int, d_max: float):

@@ -52,6 +52,7 @@ def make_state(road, s, d, v, length, width, valid, kind, v_des, target_lane) ->
         target_lane=target_lane.astype(jnp.int32),
         t=jnp.zeros((), jnp.int32),
         other_collisions=jnp.zeros((), jnp.int32),
+        colliding=jnp.zeros(n, bool),
         ego_collided=jnp.zeros((), bool),
         bounds=jnp.zeros(4, jnp.float32),
     )
@@ -64,7 +65,7 @@ def random_traffic(key, road: Road, config, params) -> SimState:
     capped so the braking criterion holds with the slot ahead at the smallest possible gap.
     """
     n, nl = config.n_vehicles, road.n_lanes
-    keys = jax.random.split(key, 9)
+    keys = jax.random.split(key, 10)
     density = jax.random.uniform(keys[0], minval=params.density_min, maxval=params.density_max)
     n_active = jnp.clip(jnp.round(density * nl * road.length / 1000.0) + 1, 1, n).astype(jnp.int32)
     idx = jnp.arange(n)

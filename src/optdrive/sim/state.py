@@ -29,7 +29,8 @@ class SimState:
     v_des: jax.Array  # (N,) desired speed of traffic (m/s)
     target_lane: jax.Array  # (N,) int32 lane that traffic steers to
     t: jax.Array  # () int32 MDP steps since reset
-    other_collisions: jax.Array  # () int32 collisions between other vehicles this episode
+    other_collisions: jax.Array  # () int32 collisions of other vehicles this episode
+    colliding: jax.Array  # (N,) bool box overlaps a lane leader's box or leaves the road
     ego_collided: jax.Array  # () bool
     bounds: jax.Array  # (4,) the ego's (dv_lo, dv_hi, dd_lo, dd_hi) at this state (m/s, m)
 

@@ -14,26 +14,33 @@ import jax.numpy as jnp
 from optdrive.sim.neighbours import BIG, LaneNeighbours
 from optdrive.sim.road import Road
 from optdrive.sim.safety import braking_ok
-from optdrive.sim.state import EGO, IDM, SimState
+from optdrive.sim.state import IDM, SimState
 
 CENTRED = 0.3
 """A vehicle within this distance (m) of its target lane's centre takes lane decisions."""
 
 
-def idm_accel(v, v_lead, gap, v_des, params):
-    """IDM acceleration (m/s^2) at speed v behind a leader at bumper gap `gap` (m).
+def idm_free(v, v_des, params):
+    """IDM free-road term 1 - (v / v_des)^delta (...,); computed once per vehicle.
 
-    gap >= BIG / 2 means a free road. Gaps are floored at 0.1 m to stay finite. Standing
-    still, the result is floored at 0 (IDM never reverses).
+    v_des ~ 0 is a vehicle that wants to stand still (an obstacle): -1 while moving.
     """
-    sqrt_ab = jnp.sqrt(params.idm_a * params.idm_b)
-    s_star = params.idm_s0 + jnp.maximum(0.0, v * params.idm_T + v * (v - v_lead) / (2 * sqrt_ab))
-    # v_des ~ 0 is a vehicle that wants to stand still (an obstacle): brake to 0, stay there
-    free = jnp.where(
+    return jnp.where(
         v_des > 0.1,
         1.0 - (v / jnp.maximum(v_des, 0.1)) ** params.idm_delta,
         jnp.where(v > 0.0, -1.0, 0.0),
     )
+
+
+def idm_accel(v, v_lead, gap, free, params):
+    """IDM acceleration (m/s^2) at speed v behind a leader at bumper gap `gap` (m).
+
+    `free` is idm_free(v, v_des) of the same vehicle. gap >= BIG / 2 means a free road;
+    gaps are floored at 0.1 m to stay finite. Standing still, the result is floored at 0
+    (IDM never reverses).
+    """
+    sqrt_ab = jnp.sqrt(params.idm_a * params.idm_b)
+    s_star = params.idm_s0 + jnp.maximum(0.0, v * params.idm_T + v * (v - v_lead) / (2 * sqrt_ab))
     interaction = jnp.where(gap < 0.5 * BIG, (s_star / jnp.maximum(gap, 0.1)) ** 2, 0.0)
     a = params.idm_a * (free - interaction)
     return jnp.where(v > 0.0, a, jnp.maximum(a, 0.0))
@@ -61,14 +68,15 @@ def mobil_incentives(road: Road, params, state: SimState, nb: LaneNeighbours):
 
     lead_i, lead_g = lane_cols(nb.lead_idx, lane), lane_cols(nb.lead_gap, lane)
     foll_i, foll_g = lane_cols(nb.foll_idx, lane), lane_cols(nb.foll_gap, lane)
+    free = idm_free(v, state.v_des, params)
     v_lead = jnp.where(lead_g < 0.5 * BIG, _take(v, lead_i), v)
-    a_now = idm_accel(v, v_lead, lead_g, state.v_des, params)
+    a_now = idm_accel(v, v_lead, lead_g, free, params)
     # old follower: now behind me, after the change behind my current leader
     has_f = foll_g < 0.5 * BIG
-    v_f, vdes_f = _take(v, foll_i), _take(state.v_des, foll_i)
-    a_f = idm_accel(v_f, v, foll_g, vdes_f, params)
+    v_f, free_f = _take(v, foll_i), _take(free, foll_i)
+    a_f = idm_accel(v_f, v, foll_g, free_f, params)
     gap_f_new = jnp.where(lead_g < 0.5 * BIG, foll_g + state.length + lead_g, BIG)
-    a_f_new = idm_accel(v_f, v_lead, gap_f_new, vdes_f, params)
+    a_f_new = idm_accel(v_f, v_lead, gap_f_new, free_f, params)
     old_gain = jnp.where(has_f, a_f_new - a_f, 0.0)
 
     def side(offset):
@@ -77,12 +85,12 @@ def mobil_incentives(road: Road, params, state: SimState, nb: LaneNeighbours):
         li, lg = lane_cols(nb.lead_idx, tgt), lane_cols(nb.lead_gap, tgt)
         fi, fg = lane_cols(nb.foll_idx, tgt), lane_cols(nb.foll_gap, tgt)
         vl = jnp.where(lg < 0.5 * BIG, _take(v, li), v)
-        a_me = idm_accel(v, vl, lg, state.v_des, params)
+        a_me = idm_accel(v, vl, lg, free, params)
         has_nf = fg < 0.5 * BIG
-        vnf, vdes_nf = _take(v, fi), _take(state.v_des, fi)
+        vnf, free_nf = _take(v, fi), _take(free, fi)
         gap_nf_before = jnp.where(lg < 0.5 * BIG, fg + state.length + lg, BIG)
-        a_nf = idm_accel(vnf, vl, gap_nf_before, vdes_nf, params)
-        a_nf_new = idm_accel(vnf, v, fg, vdes_nf, params)
+        a_nf = idm_accel(vnf, vl, gap_nf_before, free_nf, params)
+        a_nf_new = idm_accel(vnf, v, fg, free_nf, params)
         new_gain = jnp.where(has_nf, a_nf_new - a_nf, 0.0)
         safe = (
             exists
@@ -154,13 +162,14 @@ def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     left = jnp.where(is_idm, idm_left, rule_left) & centred
     right = jnp.where(is_idm, idm_right, rule_right & ~rule_left) & centred
     new_tgt = jnp.clip(tgt + left.astype(jnp.int32) - right.astype(jnp.int32), 0, n_lanes - 1)
-    new_tgt = jnp.where(state.kind == EGO, centre_lane, new_tgt)
 
     # longitudinal: IDM towards the leader in the current and (if changing) target lane
+    free = idm_free(state.v, state.v_des, params)
+
     def lead_accel(lane_idx):
         g = nb.lead_gap[rows, lane_idx]
         vl = jnp.where(g < 0.5 * BIG, _take(state.v, nb.lead_idx[rows, lane_idx]), state.v)
-        return idm_accel(state.v, vl, g, state.v_des, params)
+        return idm_accel(state.v, vl, g, free, params)
 
     acc = jnp.minimum(lead_accel(centre_lane), lead_accel(new_tgt))
     dv = acc / params.k_v

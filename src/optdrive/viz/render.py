@@ -246,12 +246,12 @@ class _Canvas:
         ax.add_line(self.bar_v)
         ax.add_line(self.bar_lim)
         self.bar_text = ax.text(
-            x0,
+            x0 + bw,
             y0 + bh + 0.015,
             "",
             transform=tr,
             va="bottom",
-            ha="left",
+            ha="right",
             color="white",
             family="monospace",
             fontsize=7,

@@ -1,0 +1,112 @@
+"""The Gymnasium adapter: API conformance, seeding, input checks, rendering."""
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import optdrive  # noqa: F401  (registers optdrive/Highway-v0)
+from optdrive.gym import HighwayEnv
+from optdrive.sim import EnvParams, SimConfig
+
+ENV_ID = "optdrive/Highway-v0"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gymnasium.make(ENV_ID, render_mode="rgb_array")
+    yield e
+    e.close()
+
+
+def _quiet_check(e):
+    with warnings.catch_warnings():
+        # the observation space is unbounded on purpose; the wrapper warning is expected
+        warnings.filterwarnings("ignore", message=".*infinity.*")
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped.*")
+        check_env(e)
+
+
+def test_make_and_check_env(env):
+    assert isinstance(env.unwrapped, HighwayEnv)
+    assert env.observation_space.shape == (env.unwrapped.sim.obs_size,)
+    assert env.action_space.shape == (2,)
+    _quiet_check(env.unwrapped)
+    _quiet_check(env)
+
+
+def test_step_returns_numpy_and_python_types(env):
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.shape == env.observation_space.shape
+    assert np.all(np.isfinite(obs))
+    obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+    assert isinstance(r, float) and isinstance(term, bool) and isinstance(trunc, bool)
+    assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
+    for k, v in info.items():
+        assert isinstance(v, bool | int | float | np.ndarray), (k, type(v))
+    assert info["bounds"].shape == (4,)
+    assert -1.0 <= r <= 1.0
+
+
+def test_same_seed_same_episode_different_seeds_differ(env):
+    def episode(seed):
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for a in ([0.5, -0.2], [-1.0, 1.0], [0.0, 0.0]):
+            out.append(env.step(np.array(a, np.float32))[0])
+        return np.stack(out)
+
+    a, b, c = episode(7), episode(7), episode(8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[0], c[0])
+    # without a seed the stream continues: the next episode differs from the seeded one
+    env.reset(seed=7)
+    first = env.reset()[0]
+    assert not np.allclose(first, a[0])
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (np.array([np.nan, 0.0], np.float32), "finite"),
+        (np.array([0.0, np.inf], np.float32), "finite"),
+        (np.zeros(3, np.float32), r"shape \(3,\)"),
+        (np.zeros((1, 2), np.float32), r"shape \(1, 2\)"),
+        ("left", "action"),
+    ],
+)
+def test_bad_action_raises(env, action, match):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.unwrapped.step(action)
+
+
+def test_render_rgb_array(env):
+    env.reset(seed=1)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    w, h = env.unwrapped.render_size
+    assert frame.dtype == np.uint8 and frame.shape == (h, w, 3)
+    assert frame.std() > 5.0 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 10
+
+
+def test_truncation_at_max_steps():
+    e = HighwayEnv(params=EnvParams(max_steps=3))
+    e.reset(seed=0)
+    flags = [e.step(np.zeros(2))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+
+
+def test_constructor_errors():
+    with pytest.raises(ValueError, match="not both"):
+        HighwayEnv(config=SimConfig(), n_vehicles=10)
+    with pytest.raises(ValueError, match="scenario"):
+        HighwayEnv(config=SimConfig(scenario="overtaking"), scenario="cut_in")
+    with pytest.raises(ValueError, match="render_mode"):
+        HighwayEnv(render_mode="human")
+    with pytest.raises(ValueError, match="n_vehicles"):
+        HighwayEnv(n_vehicles=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        HighwayEnv().step(np.zeros(2))

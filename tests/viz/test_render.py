@@ -1,0 +1,105 @@
+"""Frames, videos and rollouts."""
+
+import importlib.util
+
+import imageio.v3 as iio
+import jax
+import numpy as np
+import pytest
+
+import optdrive
+from optdrive.viz import episode_metrics, render_frame, render_rollout, rollout, write_video
+
+STEPS = 60
+
+
+@pytest.fixture(scope="module")
+def env():
+    return optdrive.make()
+
+
+@pytest.fixture(scope="module")
+def idm_run(env):
+    return jax.device_get(rollout(env, "idm", STEPS, jax.random.key(0)))
+
+
+def _at(states, i):
+    return jax.tree_util.tree_map(lambda a: a[i], states)
+
+
+def test_render_frame_shape_and_content(env, idm_run):
+    states, rewards, _ = idm_run
+    frame = render_frame(env, _at(states, 10), info={"reward": float(rewards[10])})
+    assert frame.dtype == np.uint8 and frame.shape == (320, 640, 3)
+    assert frame.std() > 5.0 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 10
+    small = render_frame(env, _at(states, 10), width_m=60.0, size=(200, 100))
+    assert small.shape == (100, 200, 3)
+    assert not np.array_equal(frame, render_frame(env, _at(states, 50)))
+
+
+def test_render_frame_rejects_a_batch(env, idm_run):
+    with pytest.raises(ValueError, match="one environment"):
+        render_frame(env, idm_run[0])
+
+
+def test_write_gif_roundtrip_and_no_temp_file(env, idm_run, tmp_path):
+    states = idm_run[0]
+    frames = [render_frame(env, _at(states, i), size=(160, 80)) for i in range(0, 50, 10)]
+    path = write_video(frames, tmp_path / "clip.gif", fps=10)
+    back = iio.imread(path, index=None)
+    assert back.shape[0] == 5 and back.shape[1:3] == (80, 160)
+    assert [p.name for p in tmp_path.iterdir()] == ["clip.gif"]
+
+
+def test_write_video_errors_leave_no_file(tmp_path):
+    good = np.zeros((16, 16, 3), np.uint8)
+    with pytest.raises(ValueError, match="extension"):
+        write_video([good], tmp_path / "clip.avi")
+    with pytest.raises(ValueError, match="uint8"):
+        write_video([good, good.astype(np.float32)], tmp_path / "clip.gif")
+    with pytest.raises(ValueError, match="no frames"):
+        write_video([], tmp_path / "clip.gif")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_mp4_without_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a),
+    )
+    with pytest.raises(ImportError, match=r"optdrive\[video\]"):
+        write_video([np.zeros((16, 16, 3), np.uint8)], tmp_path / "clip.mp4")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("policy", ["idm", "random", "zero"])
+def test_rollout_metrics_are_finite(env, idm_run, policy):
+    run = idm_run if policy == "idm" else rollout(env, policy, STEPS, jax.random.key(1))
+    states, rewards, infos = run
+    assert rewards.shape == (STEPS,) and states.s.shape == (STEPS, env.config.n_vehicles)
+    m = episode_metrics(env, states, rewards, infos)
+    assert all(isinstance(v, float) and np.isfinite(v) for v in m.values()), m
+    assert 1 <= m["steps"] <= STEPS
+    share = sum(m[f"lane_share_{i}"] for i in range(env.config.n_lanes))
+    assert abs(share - 1.0) < 1e-9
+    if not m["ego_collision"]:
+        assert m["steps"] == STEPS
+    assert 0.0 < m["mean_speed"] < 45.0
+
+
+def test_rollout_rejects_bad_arguments(env):
+    with pytest.raises(ValueError, match="policy"):
+        rollout(env, "greedy", 10, jax.random.key(0))
+    with pytest.raises(ValueError, match="steps"):
+        rollout(env, "idm", 0, jax.random.key(0))
+
+
+def test_render_rollout_writes_gif(env, idm_run, tmp_path):
+    states, rewards, infos = idm_run
+    path = render_rollout(
+        env, states, rewards, None, tmp_path / "idm.gif", every=15, infos=infos, size=(160, 80)
+    )
+    assert iio.imread(path, index=None).shape[0] == STEPS // 15
+    assert [p.name for p in tmp_path.iterdir()] == ["idm.gif"]
