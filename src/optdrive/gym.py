@@ -33,10 +33,12 @@ _COMPILED_LOCK = threading.Lock()
 
 
 def _compiled(env: Env):
-    """(reset_fn, step_fn) jitted for env.config, cached at module level.
+    """(reset_fn, step_fn, layout) jitted for env.config, cached at module level.
 
     reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state, action, params) -> (key', (obs, state, reward, term, trunc, info))
+    step_fn(key, state, action, params) -> (key', state', packed)
+    packed is one float32 vector holding obs, reward, terminated, truncated and the info
+    entries (`layout` says where): one device-to-host transfer per step instead of ~30.
     Params are always passed explicitly, so the cached closure's defaults never matter.
     """
     with _COMPILED_LOCK:
@@ -51,14 +53,43 @@ def _compiled(env: Env):
             obs, state = env.reset(key, params)
             return obs, state, {"bounds": state.bounds, **extras(state)}
 
-        def step_fn(key, state, action, params):
+        def outputs(key, state, action, params):
             key, sub = jax.random.split(key)
             obs, new, r, term, trunc, info = env.step_env(sub, state, action, params)
-            return key, (obs, new, r, term, trunc, {**info, **extras(new)})
+            out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
+            return key, new, {**out, **info, **extras(new)}
 
-        fns = (jax.jit(reset_fn), jax.jit(step_fn))
+        def step_fn(key, state, action, params):
+            key, new, out = outputs(key, state, action, params)
+            flat = [jnp.ravel(out[entry[0]]).astype(jnp.float32) for entry in layout]
+            return key, new, jnp.concatenate(flat)
+
+        _, state0 = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
+        shapes = jax.eval_shape(
+            outputs, jax.random.key(0), state0, jnp.zeros(2), env.default_params
+        )[2]
+        layout, start = [], 0
+        for k, v in shapes.items():
+            if k == "final_obs":
+                continue
+            size = int(np.prod(v.shape, dtype=np.int64))
+            layout.append((k, v.shape, np.dtype(v.dtype), start, start + size))
+            start += size
+        # the state is donated: each step replaces it, so its buffers are reused in place
+        fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=(0, 1)), layout)
         _COMPILED[env.config] = fns
         return fns
+
+
+def _unpack(packed: np.ndarray, layout) -> dict:
+    """The host-side inverse of step_fn's packing: name -> Python scalar or NumPy array."""
+    out = {}
+    for name, shape, dtype, lo, hi in layout:
+        if shape == ():
+            out[name] = dtype.type(packed[lo]).item()
+        else:
+            out[name] = packed[lo:hi].reshape(shape).astype(dtype)
+    return out
 
 
 def _to_host_info(info: dict) -> dict:
@@ -111,7 +142,7 @@ class HighwayEnv(gymnasium.Env):
             )
         self.render_mode = render_mode
         self._env = self._make_sim(scenario, config, params, config_fields)
-        self._reset_fn, self._step_fn = _compiled(self._env)
+        self._reset_fn, self._step_fn, self._layout = _compiled(self._env)
         # params as device arrays once: no per-step conversion of ~60 Python scalars
         self._params = jax.device_put(self._env.default_params)
         dt = self._env.config.dt
@@ -184,17 +215,12 @@ class HighwayEnv(gymnasium.Env):
         if self._state is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
         a = self._check_action(action)
-        self._key, out = self._step_fn(self._key, self._state, a, self._params)
-        obs, self._state, r, term, trunc, info = out
-        obs, r, term, trunc, info = jax.device_get((obs, r, term, trunc, info))
-        self._last_reward = float(r)
-        return (
-            np.asarray(obs, np.float32),
-            self._last_reward,
-            bool(term),
-            bool(trunc),
-            _to_host_info(info),
-        )
+        self._key, self._state, packed = self._step_fn(self._key, self._state, a, self._params)
+        info = _unpack(np.asarray(packed), self._layout)
+        obs = np.asarray(info.pop("obs"), np.float32)
+        self._last_reward = float(info.pop("reward"))
+        term, trunc = bool(info.pop("terminated")), bool(info.pop("truncated"))
+        return obs, self._last_reward, term, trunc, info
 
     @staticmethod
     def _check_action(action) -> np.ndarray:

@@ -86,3 +86,34 @@ def test_mobil_refuses_when_new_follower_would_brake_harder_than_b_safe():
 def test_mobil_keeps_right_on_a_free_road():
     me = {"s": 500.0, "lane": 1, "v": 30.0, "v_des": 30.0}
     assert _targets([EGO_FAR, me])[1] == 0
+
+
+def test_mobil_refuses_to_merge_behind_a_straddling_vehicle_it_cannot_follow():
+    """Found by the random-ego rollouts: a vehicle drifting over the lane marking is the
+    leader in both lanes, so keep-right alone pushed the follower into its lane 2 m behind."""
+    me = {"s": 500.0, "lane": 1, "v": 27.0, "v_des": 30.0}
+    straddler = {"s": 507.0, "d": 3.7, "v": 17.0, "target_lane": 0}
+    beside = {"s": 500.0, "lane": 2, "v": 27.0}  # the ego, blocking the escape to the left
+    assert _targets([beside, me, straddler])[1] == 1
+    # only the own-braking check stops it: with a lax b_safe it merges right
+    assert _targets([beside, me, straddler], P.replace(mobil_b_safe=1e4))[1] == 0
+
+
+def test_simultaneous_merges_into_one_lane_give_way_to_the_left_move():
+    """Two vehicles side by side in lanes 0 and 2 both want lane 1: only the left move runs."""
+    slow = {"s": 540.0, "lane": 0, "v": 15.0, "v_des": 15.0}
+    low = {"s": 500.0, "lane": 0, "v": 25.0, "v_des": 30.0}  # overtakes: wants lane 1
+    high = {"s": 501.0, "lane": 2, "v": 25.0, "v_des": 25.0}  # keeps right: wants lane 1
+    far = {"s": 1500.0, "lane": 2, "v": 25.0}
+    tgt = _targets([far, low, high, slow])
+    assert tgt[1] == 1 and tgt[2] == 2
+    # without the vehicle in lane 0 the move to the right goes ahead
+    assert _targets([far, {**low, "s": 1000.0}, high, {**slow, "s": 1100.0}])[2] == 1
+
+
+def test_lane_change_aborts_when_target_lane_fills_alongside():
+    me = {"s": 500.0, "d": 2.6, "v": 25.0, "target_lane": 1}  # centre still in lane 0
+    other = {"s": 501.0, "lane": 1, "v": 25.0}
+    far = {"s": 1500.0, "lane": 2, "v": 25.0}
+    assert _targets([far, me, other])[1] == 0
+    assert _targets([far, me, {**other, "s": 1000.0}])[1] == 1

@@ -109,9 +109,9 @@ class EnvParams:
     max_steps: int = 5000
     """Truncation horizon T (MDP steps)."""
     # traffic at reset
-    density_min: float = 4.0
+    density_min: float = 3.0
     """Lower end of the traffic density drawn at reset (vehicles / km / lane)."""
-    density_max: float = 10.0
+    density_max: float = 8.0
     """Upper end of the traffic density drawn at reset (vehicles / km / lane)."""
     rule_frac_min: float = 0.3
     """Lower end of the share of rule-based drivers drawn at reset."""

@@ -200,13 +200,15 @@ def _params_axes(params: EnvParams):
     return None if all(jnp.ndim(x) == 0 for x in leaves) else 0
 
 
-def make(scenario: str = "random", config: SimConfig | None = None, **config_fields) -> Env:
+def make(scenario: str | None = None, config: SimConfig | None = None, **config_fields) -> Env:
     """Build an Env. `make()` is the default; fields override SimConfig's defaults.
 
-    Example: env = optdrive.make(n_vehicles=50, road="hwsim").
+    Example: env = optdrive.make("overtaking", road="hwsim").
     """
     if config is None:
-        config = SimConfig(scenario=scenario, **config_fields)
+        config = SimConfig(scenario=scenario or "random", **config_fields)
+    elif scenario is not None and scenario != config.scenario:
+        raise ValueError(f"scenario={scenario!r}: differs from config.scenario={config.scenario!r}")
     elif config_fields:
         raise ValueError(
             f"config: pass either config or fields, not both ({sorted(config_fields)})"

@@ -18,6 +18,8 @@ from optdrive.sim.state import IDM, SimState
 
 CENTRED = 0.3
 """A vehicle within this distance (m) of its target lane's centre takes lane decisions."""
+SIDE_CLEARANCE = 10.0
+"""Bumper gap (m) a move to the right needs in the lane beyond its target (see below)."""
 
 
 def idm_free(v, v_des, params):
@@ -55,8 +57,8 @@ def mobil_incentives(road: Road, params, state: SimState, nb: LaneNeighbours):
     """MOBIL for every vehicle: (gain_left, gain_right, safe_left, safe_right), each (N,).
 
     gain = own advantage + p (new follower's + old follower's advantage) - threshold,
-    threshold = a_th +- keep-right bias; safe requires the new follower to brake at most
-    b_safe and positive gaps in the target lane. Evaluated from the vehicle's current lane.
+    threshold = a_th +- keep-right bias; safe requires the new follower and the vehicle
+    itself to brake at most b_safe, and gaps above s0 in the target lane. Evaluated from the vehicle's current lane.
     """
     n_lanes = road.n_lanes
     rows = jnp.arange(state.n)
@@ -92,11 +94,15 @@ def mobil_incentives(road: Road, params, state: SimState, nb: LaneNeighbours):
         a_nf = idm_accel(vnf, vl, gap_nf_before, free_nf, params)
         a_nf_new = idm_accel(vnf, v, fg, free_nf, params)
         new_gain = jnp.where(has_nf, a_nf_new - a_nf, 0.0)
+        # beyond MOBIL's new-follower check, the changer itself must not have to brake
+        # harder than b_safe behind its new leader (it may merge right behind a vehicle
+        # that occupies both lanes, e.g. one drifting over the lane marking)
         safe = (
             exists
             & (lg > params.idm_s0)
             & (fg > params.idm_s0)
             & (~has_nf | (a_nf_new >= -params.mobil_b_safe))
+            & (a_me >= -params.mobil_b_safe)
         )
         gain = a_me - a_now + params.mobil_p * (new_gain + old_gain)
         return gain, safe
@@ -161,7 +167,20 @@ def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     is_idm = state.kind == IDM
     left = jnp.where(is_idm, idm_left, rule_left) & centred
     right = jnp.where(is_idm, idm_right, rule_right & ~rule_left) & centred
+    # Two vehicles may decide in the same step to merge into one lane from both sides,
+    # unaware of each other. Moves to the left (overtaking) have priority: a move to the
+    # right needs the lane beyond its target to be clear alongside.
+    beyond = jnp.clip(tgt - 2, 0, n_lanes - 1)
+    clear = (tgt - 2 < 0) | (
+        (nb.lead_gap[rows, beyond] > SIDE_CLEARANCE) & (nb.foll_gap[rows, beyond] > SIDE_CLEARANCE)
+    )
+    right = right & clear
     new_tgt = jnp.clip(tgt + left.astype(jnp.int32) - right.astype(jnp.int32), 0, n_lanes - 1)
+    # Abort a lane change whose target lane became occupied alongside (gap < 0) before the
+    # vehicle's centre crossed into it: steer back to the lane it came from.
+    alongside = (nb.lead_gap[rows, new_tgt] < 0.0) | (nb.foll_gap[rows, new_tgt] < 0.0)
+    abort = ~centred & (centre_lane != new_tgt) & alongside
+    new_tgt = jnp.where(abort, centre_lane, new_tgt)
 
     # longitudinal: IDM towards the leader in the current and (if changing) target lane
     free = idm_free(state.v, state.v_des, params)
