@@ -58,7 +58,8 @@ def mobil_incentives(road: Road, params, state: SimState, nb: LaneNeighbours):
 
     gain = own advantage + p (new follower's + old follower's advantage) - threshold,
     threshold = a_th +- keep-right bias; safe requires the new follower and the vehicle
-    itself to brake at most b_safe, and gaps above s0 in the target lane. Evaluated from the vehicle's current lane.
+    itself to brake at most b_safe, and gaps above s0 in the target lane. Evaluated from
+    the vehicle's target lane (where a centred vehicle drives).
     """
     n_lanes = road.n_lanes
     rows = jnp.arange(state.n)
