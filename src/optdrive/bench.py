@@ -76,6 +76,9 @@ def sim_throughput(vehicles=50, batch=256, steps=200, neighbours="sorted", repea
     t0 = time.perf_counter()
     states, rs = jax.block_until_ready(run(states, run_keys))
     compile_s = time.perf_counter() - t0
+    # a second untimed call: its inputs are the first call's outputs, whose placement can
+    # differ from the initial arrays and trigger one more compilation
+    states, rs = jax.block_until_ready(run(states, run_keys))
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -99,8 +102,11 @@ def sim_throughput(vehicles=50, batch=256, steps=200, neighbours="sorted", repea
     }
 
 
-def gym_throughput(vehicles=50, steps=3000, seed=0):
-    """Single-environment steps per second through the Gymnasium API (random actions)."""
+def gym_throughput(vehicles=50, steps=1000, repeats=3, seed=0):
+    """Single-environment steps per second through the Gymnasium API (random actions).
+
+    Best (and median) of `repeats` runs of `steps` steps, after a warm-up step.
+    """
     import gymnasium
 
     import optdrive  # noqa: F401  (registers the id)
@@ -111,18 +117,22 @@ def gym_throughput(vehicles=50, steps=3000, seed=0):
     genv.action_space.seed(seed)
     actions = [genv.action_space.sample() for _ in range(steps)]
     genv.step(actions[0])  # compile
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, term, trunc, _ = genv.step(a)
-        if term or trunc:
-            genv.reset()
-    dt = time.perf_counter() - t0
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = genv.step(a)
+            if term or trunc:
+                genv.reset()
+        rates.append(steps / (time.perf_counter() - t0))
     genv.close()
     return {
         "benchmark": "sim_gym",
-        "gym_steps_per_s": steps / dt,
+        "gym_steps_per_s": max(rates),
+        "gym_steps_per_s_median": float(np.median(rates)),
         "vehicles": vehicles,
         "steps": steps,
+        "repeats": repeats,
         "device": device_name(),
         "peak_rss_mb": peak_rss_mb(),
     }
@@ -156,8 +166,9 @@ def run_sim_bench(cfg: SimBench) -> dict | list:
     if cfg.steps < 1 or cfg.repeats < 1:
         raise ValueError(f"steps={cfg.steps}, repeats={cfg.repeats}: both must be >= 1")
     if cfg.gym:
-        res = gym_throughput(cfg.vehicles, steps=max(cfg.steps, 1000))
-        _emit([res], cfg.json, ["gym_steps_per_s", "vehicles", "steps", "device", "peak_rss_mb"])
+        res = gym_throughput(cfg.vehicles, steps=max(cfg.steps, 1000), repeats=cfg.repeats)
+        cols = ["gym_steps_per_s", "gym_steps_per_s_median", "vehicles", "steps", "peak_rss_mb"]
+        _emit([res], cfg.json, cols)
         return res
     methods = ["sorted", "pairwise"] if cfg.neighbours == "both" else [cfg.neighbours]
     batches = [cfg.batch] if cfg.batch else ([256] if cfg.json else [1, 16, 256, 1024])

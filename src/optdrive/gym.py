@@ -36,7 +36,9 @@ def _compiled(env: Env):
     """(reset_fn, step_fn, layout) jitted for env.config, cached at module level.
 
     reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state, action, params) -> (key', state', packed)
+    step_fn(key, state, action, params) -> (state', packed); the step's key is
+    fold_in(episode key, t), so no key is carried back to Python (wrapping one costs more
+    than the step's arithmetic).
     packed is one float32 vector holding obs, reward, terminated, truncated and the info
     entries (`layout` says where): one device-to-host transfer per step instead of ~30.
     Params are always passed explicitly, so the cached closure's defaults never matter.
@@ -54,15 +56,15 @@ def _compiled(env: Env):
             return obs, state, {"bounds": state.bounds, **extras(state)}
 
         def outputs(key, state, action, params):
-            key, sub = jax.random.split(key)
+            sub = jax.random.fold_in(key, state.t)
             obs, new, r, term, trunc, info = env.step_env(sub, state, action, params)
             out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
             return key, new, {**out, **info, **extras(new)}
 
         def step_fn(key, state, action, params):
-            key, new, out = outputs(key, state, action, params)
+            _, new, out = outputs(key, state, action, params)
             flat = [jnp.ravel(out[entry[0]]).astype(jnp.float32) for entry in layout]
-            return key, new, jnp.concatenate(flat)
+            return new, jnp.concatenate(flat)
 
         _, state0 = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
         shapes = jax.eval_shape(
@@ -76,7 +78,7 @@ def _compiled(env: Env):
             layout.append((k, v.shape, np.dtype(v.dtype), start, start + size))
             start += size
         # the state is donated: each step replaces it, so its buffers are reused in place
-        fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=(0, 1)), layout)
+        fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=1), layout)
         _COMPILED[env.config] = fns
         return fns
 
@@ -215,7 +217,7 @@ class HighwayEnv(gymnasium.Env):
         if self._state is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
         a = self._check_action(action)
-        self._key, self._state, packed = self._step_fn(self._key, self._state, a, self._params)
+        self._state, packed = self._step_fn(self._key, self._state, a, self._params)
         info = _unpack(np.asarray(packed), self._layout)
         obs = np.asarray(info.pop("obs"), np.float32)
         self._last_reward = float(info.pop("reward"))
