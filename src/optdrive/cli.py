@@ -15,6 +15,7 @@ from pathlib import Path
 import tyro
 
 from optdrive.bench import SimBench
+from optdrive.bench_safety import SafetyBench
 
 
 @dataclass
@@ -68,17 +69,18 @@ def render(cmd: Render) -> dict:
     return metrics
 
 
-BENCHES = {"sim": SimBench}
+BENCHES = {"sim": SimBench, "safety": SafetyBench}
 
 
 def _bench(argv: list[str]) -> None:
     from optdrive.bench import run_sim_bench
+    from optdrive.bench_safety import run_safety_bench
 
     if not argv or argv[0] not in BENCHES:
         print(f"usage: optdrive bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)
         raise SystemExit(2)
     cfg = tyro.cli(BENCHES[argv[0]], args=argv[1:], prog=f"optdrive bench {argv[0]}")
-    run_sim_bench(cfg)
+    {"sim": run_sim_bench, "safety": run_safety_bench}[argv[0]](cfg)
 
 
 def _use_all_cores() -> None:

@@ -23,16 +23,24 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
+from optdrive.options.hierarchy import MODES
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
-__all__ = ["HighwayEnv"]
+__all__ = ["HighwayEnv", "MODES"]
 
-_COMPILED: dict[SimConfig, tuple[Any, Any]] = {}
+ACTION_SPACES = {
+    "continuous": lambda: spaces.Box(-1.0, 1.0, (2,), np.float32),
+    "options": lambda: spaces.Discrete(6),
+    "combined": lambda: spaces.Discrete(16),
+    "hybrid": lambda: spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
+}
+
+_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Any]] = {}
 _COMPILED_LOCK = threading.Lock()
 
 
-def _compiled(env: Env):
+def _compiled(env: Env, mode: str = "continuous"):
     """(reset_fn, step_fn, layout) jitted for env.config, cached at module level.
 
     reset_fn(key, params) -> (obs, state, info)
@@ -44,20 +52,32 @@ def _compiled(env: Env):
     Params are always passed explicitly, so the cached closure's defaults never matter.
     """
     with _COMPILED_LOCK:
-        fns = _COMPILED.get(env.config)
+        fns = _COMPILED.get((env.config, mode))
         if fns is not None:
             return fns
+        if mode == "continuous":
+            driver, sim_of, action0 = env, (lambda s: s), jnp.zeros(2)
+        else:
+            from optdrive.options.hierarchy import HierarchicalEnv
+
+            driver = HierarchicalEnv(env, mode)
+            sim_of = lambda s: s.sim  # noqa: E731
+            action0 = (jnp.zeros(()), jnp.zeros((), jnp.int32)) if mode == "hybrid" else 0
 
         def extras(state):
-            return {"speed": state.v[0], "lane": env.road.lane_of(state.d[0]), "t": state.t}
+            sim = sim_of(state)
+            out = {"speed": sim.v[0], "lane": env.road.lane_of(sim.d[0]), "t": sim.t}
+            if mode != "continuous":
+                out["action_mask"] = driver.action_mask(state)
+            return out
 
         def reset_fn(key, params):
-            obs, state = env.reset(key, params)
-            return obs, state, {"bounds": state.bounds, **extras(state)}
+            obs, state = driver.reset(key, params)
+            return obs, state, {"bounds": sim_of(state).bounds, **extras(state)}
 
         def outputs(key, state, action, params):
-            sub = jax.random.fold_in(key, state.t)
-            obs, new, r, term, trunc, info = env.step_env(sub, state, action, params)
+            sub = jax.random.fold_in(key, sim_of(state).t)
+            obs, new, r, term, trunc, info = driver.step_env(sub, state, action, params)
             out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
             return key, new, {**out, **info, **extras(new)}
 
@@ -66,10 +86,8 @@ def _compiled(env: Env):
             flat = [jnp.ravel(out[entry[0]]).astype(jnp.float32) for entry in layout]
             return new, jnp.concatenate(flat)
 
-        _, state0 = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
-        shapes = jax.eval_shape(
-            outputs, jax.random.key(0), state0, jnp.zeros(2), env.default_params
-        )[2]
+        _, state0 = jax.eval_shape(driver.reset, jax.random.key(0), env.default_params)
+        shapes = jax.eval_shape(outputs, jax.random.key(0), state0, action0, env.default_params)[2]
         layout, start = [], 0
         for k, v in shapes.items():
             if k == "final_obs":
@@ -79,7 +97,7 @@ def _compiled(env: Env):
             start += size
         # the state is donated: each step replaces it, so its buffers are reused in place
         fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=1), layout)
-        _COMPILED[env.config] = fns
+        _COMPILED[(env.config, mode)] = fns
         return fns
 
 
@@ -132,6 +150,7 @@ class HighwayEnv(gymnasium.Env):
     def __init__(
         self,
         render_mode: str | None = None,
+        mode: str = "continuous",
         scenario: str = "random",
         config: SimConfig | None = None,
         params: EnvParams | None = None,
@@ -142,9 +161,12 @@ class HighwayEnv(gymnasium.Env):
                 f"render_mode={render_mode!r}: must be None or one of "
                 f"{self.metadata['render_modes']}"
             )
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
         self.render_mode = render_mode
+        self.mode = mode
         self._env = self._make_sim(scenario, config, params, config_fields)
-        self._reset_fn, self._step_fn, self._layout = _compiled(self._env)
+        self._reset_fn, self._step_fn, self._layout = _compiled(self._env, mode)
         # params as device arrays once: no per-step conversion of ~60 Python scalars
         self._params = jax.device_put(self._env.default_params)
         dt = self._env.config.dt
@@ -153,7 +175,8 @@ class HighwayEnv(gymnasium.Env):
 
         n = self._env.obs_size
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = ACTION_SPACES[mode]()
+        self._mask = None
         self._state = None
         self._key = None
         self._last_reward: float | None = None
@@ -192,7 +215,8 @@ class HighwayEnv(gymnasium.Env):
 
     @property
     def state(self):
-        """The current SimState (device arrays), None before the first reset."""
+        """The current state (device arrays; a HierState outside the continuous mode), None
+        before the first reset. It is donated to the next step: do not keep it across steps."""
         return self._state
 
     # ---- API ------------------------------------------------------------------------------
@@ -211,7 +235,9 @@ class HighwayEnv(gymnasium.Env):
         obs, self._state, info = self._reset_fn(k_reset, self._params)
         self._last_reward = None
         obs, info = jax.device_get((obs, info))
-        return np.asarray(obs, np.float32), _to_host_info(info)
+        info = _to_host_info(info)
+        self._mask = info.get("action_mask")
+        return np.asarray(obs, np.float32), info
 
     def step(self, action):
         if self._state is None:
@@ -219,22 +245,53 @@ class HighwayEnv(gymnasium.Env):
         a = self._check_action(action)
         self._state, packed = self._step_fn(self._key, self._state, a, self._params)
         info = _unpack(np.asarray(packed), self._layout)
+        self._mask = info.get("action_mask")
         obs = np.asarray(info.pop("obs"), np.float32)
         self._last_reward = float(info.pop("reward"))
         term, trunc = bool(info.pop("terminated")), bool(info.pop("truncated"))
         return obs, self._last_reward, term, trunc, info
 
+    def action_masks(self) -> np.ndarray:
+        """Open choices of the master policy now (bool; for maskable agents).
+
+        options (6,), combined (16,), hybrid (4,) lateral options; continuous: (1,) True.
+        """
+        if self._state is None:
+            raise RuntimeError("HighwayEnv.action_masks: call reset() first")
+        if self._mask is None:
+            return np.ones(1, bool)
+        return np.asarray(self._mask, bool)
+
+    def _check_action(self, action):
+        if self.mode in ("options", "combined"):
+            n = self.action_space.n
+            try:
+                a = np.asarray(action)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"action={action!r}: not an integer choice ({e})") from e
+            if a.shape != () or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < n:
+                raise ValueError(f"action={action!r}: must be an integer in [0, {n}) ({self.mode})")
+            return np.int32(a)
+        if self.mode == "hybrid":
+            if not isinstance(action, tuple | list) or len(action) != 2:
+                raise ValueError(
+                    f"action={action!r}: expected (dv array (1,), lateral int in [0, 4))"
+                )
+            x = self._check_box(action[0], (1,), "action[0] (normalised Delta-v)")
+            o = np.asarray(action[1])
+            if o.shape != () or not np.issubdtype(o.dtype, np.integer) or not 0 <= int(o) < 4:
+                raise ValueError(f"action[1]={action[1]!r}: must be an integer in [0, 4)")
+            return (np.float32(x[0]), np.int32(o))
+        return self._check_box(action, (2,), "action (Delta-v, Delta-d in [-1, 1])")
+
     @staticmethod
-    def _check_action(action) -> np.ndarray:
+    def _check_box(action, shape, what) -> np.ndarray:
         try:
             a = np.asarray(action, dtype=np.float32)
         except (TypeError, ValueError) as e:
             raise ValueError(f"action={action!r}: not convertible to a float32 array ({e})") from e
-        if a.shape != (2,):
-            raise ValueError(
-                f"action: expected shape (2,) (Delta-v, Delta-d in [-1, 1]), got shape "
-                f"{a.shape}: {action!r}"
-            )
+        if a.shape != shape:
+            raise ValueError(f"{what}: expected shape {shape}, got shape {a.shape}: {action!r}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action: must be finite, got {a.tolist()} (shape {a.shape})")
         return a
@@ -250,9 +307,10 @@ class HighwayEnv(gymnasium.Env):
         from optdrive.viz.render import render_frame
 
         info = None if self._last_reward is None else {"reward": self._last_reward}
+        sim = self._state if self.mode == "continuous" else self._state.sim
         return render_frame(
             self._env,
-            self._state,
+            sim,
             self._params,
             width_m=self.render_width_m,
             size=self.render_size,

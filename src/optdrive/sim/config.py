@@ -170,6 +170,9 @@ class EnvParams:
     """Margin on the Delta-v bounds (m/s)."""
     margin_d: float = 0.15
     """Margin on the Delta-d bounds (m)."""
+    safety_layer: float = 1.0
+    """1: bounds from the braking criterion (the product); 0: physical limits and road
+    edges only (for measuring what the safety layer prevents)."""
     pwl_eps: float = 1e-2
     """The reference action of sigma_pwl is kept this far inside the bounds."""
     # reward

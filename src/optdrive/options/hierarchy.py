@@ -1,0 +1,150 @@
+"""The four ways to drive as action interfaces over one simulator (paper, Fig. 4).
+
+Master actions per mode:
+  continuous: x (2,) float in [-1, 1]^2            -> (Delta-v, Delta-d) through sigma_pwl
+  options:    o () int in [0, 6)                    -> one option for both directions
+  combined:   a () int in [0, 16), a = 4 i_v + i_d  -> (O_v[i_v], O_d[i_d])
+  hybrid:     (x_v () float, i_d () int in [0, 4))  -> Delta-v through sigma_pwl, O_d[i_d]
+with O_v = (e, m, vd, vi) and O_d = (e, m, ll, lr). A new option is chosen only where the
+active one terminates; `action_mask` (in the state and info) says which choices are open.
+A choice outside the mask keeps the active option, or takes the emergency option where
+none is active, and sets info["option_overridden"].
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from optdrive.options import core
+from optdrive.options.core import LATERAL, LONGITUDINAL, OptionParams, OptionStatus, status
+from optdrive.options.policies import references
+from optdrive.sim.env import Env
+from optdrive.sim.state import SimState
+
+MODES = ("continuous", "options", "combined", "hybrid")
+_LONG = jnp.array(LONGITUDINAL)
+_LAT = jnp.array(LATERAL)
+
+
+@struct.dataclass
+class HierState:
+    """Simulator state plus the active options and the options' status in that state."""
+
+    sim: SimState
+    active: jnp.ndarray  # (2,) int32 option ids (longitudinal or single, lateral); -1: none
+    status: OptionStatus  # of sim (cached: computed once per step)
+
+
+def mask_size(mode: str) -> int:
+    return {"continuous": 1, "options": 6, "combined": 16, "hybrid": 4}[mode]
+
+
+class HierarchicalEnv:
+    """`Env` driven through one of the four master-action interfaces. Pure methods."""
+
+    def __init__(self, env: Env, mode: str = "continuous", oparams: OptionParams | None = None):
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+        self.env, self.mode = env, mode
+        self.oparams = oparams or OptionParams()
+
+    @property
+    def default_params(self):
+        return self.env.default_params
+
+    def _status(self, sim: SimState, params) -> OptionStatus:
+        return status(self.env.road, params, self.oparams, sim, self.env.config.d_max)
+
+    # ---- masks --------------------------------------------------------------------------
+    def _direction_mask(self, st: OptionStatus, prev, choices):
+        """(K,) open choices among option ids `choices` given the active id `prev`."""
+        term = (prev < 0) | st.terminates[jnp.maximum(prev, 0)]
+        hot = choices == prev
+        return jnp.where(term, st.available[choices], hot), term
+
+    def action_mask(self, hs: HierState) -> jnp.ndarray:
+        """Open master choices in `hs`: (6,), (16,), (4,) bool; (1,) True for continuous."""
+        st, (pv, pd) = hs.status, hs.active
+        if self.mode == "options":
+            return self._direction_mask(st, pv, jnp.arange(6))[0]
+        if self.mode == "combined":
+            mv = self._direction_mask(st, pv, _LONG)[0]
+            md = self._direction_mask(st, pd, _LAT)[0]
+            return (mv[:, None] & md[None, :]).reshape(-1)
+        if self.mode == "hybrid":
+            return self._direction_mask(st, pd, _LAT)[0]
+        return jnp.ones(1, bool)
+
+    # ---- API ----------------------------------------------------------------------------
+    def reset(self, key, params=None):
+        params = self.default_params if params is None else params
+        obs, sim = self.env.reset(key, params)
+        hs = HierState(sim, -jnp.ones(2, jnp.int32), self._status(sim, params))
+        return obs, hs
+
+    def _choose(self, st, prev, choices, pick):
+        """Chosen option id and whether the pick was overridden (one direction)."""
+        mask, term = self._direction_mask(st, prev, choices)
+        pick = jnp.clip(pick, 0, choices.shape[0] - 1)
+        ok = mask[pick]
+        chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
+        reason = jnp.where(prev < 0, core.CONTINUES, st.reason[jnp.maximum(prev, 0)])
+        reason = jnp.where(term & (prev >= 0), reason, core.CONTINUES)
+        return chosen.astype(jnp.int32), ~ok, reason
+
+    def low_level(self, hs: HierState, action, params):
+        """Master action -> (normalised low-level action (2,), new active ids, info)."""
+        env, sim, st = self.env, hs.sim, hs.status
+        dvs, dds = references(params, self.oparams, sim, st, env.config.dt)
+        pv, pd = hs.active
+        none = jnp.zeros((), bool)
+        if self.mode == "continuous":
+            x = jnp.asarray(action, jnp.float32)
+            return x, hs.active, {"option_overridden": none}
+        if self.mode == "options":
+            o, over, why = self._choose(st, pv, jnp.arange(6), jnp.asarray(action, jnp.int32))
+            dv, dd, active, reasons = dvs[o], dds[o], jnp.stack([o, o]), jnp.stack([why, why])
+        elif self.mode == "combined":
+            a = jnp.asarray(action, jnp.int32)
+            ov, over_v, why_v = self._choose(st, pv, _LONG, a // 4)
+            od, over_d, why_d = self._choose(st, pd, _LAT, a % 4)
+            dv, dd, over = dvs[ov], dds[od], over_v | over_d
+            active, reasons = jnp.stack([ov, od]), jnp.stack([why_v, why_d])
+        else:  # hybrid
+            x_v, pick = action
+            od, over, why_d = self._choose(st, pd, _LAT, jnp.asarray(pick, jnp.int32))
+            dv = env.action_to_reference(
+                sim, jnp.stack([jnp.asarray(x_v, jnp.float32), 0.0]), params
+            )[0]
+            dd = dds[od]
+            active = jnp.stack([-jnp.ones((), jnp.int32), od])
+            reasons = jnp.stack([jnp.zeros((), jnp.int32), why_d])
+        x = env.reference_to_action(sim, dv, dd, params)
+        info = {"option_overridden": over, "termination_reason": reasons}
+        return x, active, info
+
+    def step_env(self, key, hs: HierState, action, params=None):
+        """One step without auto-reset: (obs, hs', reward, terminated, truncated, info)."""
+        params = self.default_params if params is None else params
+        x, active, hinfo = self.low_level(hs, action, params)
+        obs, sim, r, term, trunc, info = self.env.step_env(key, hs.sim, x, params)
+        new = HierState(sim, active, self._status(sim, params))
+        info = {**info, **hinfo, "active": active, "action_mask": self.action_mask(new)}
+        return obs, new, r, term, trunc, info
+
+    def step(self, key, hs: HierState, action, params=None):
+        """One step that resets where the episode ended (see Env.step)."""
+        params = self.default_params if params is None else params
+        k_step, k_reset = jax.random.split(key)
+        obs, new, r, term, trunc, info = self.step_env(k_step, hs, action, params)
+        obs_r, hs_r = self.reset(k_reset, params)
+        done = term | trunc
+        info = {
+            **info,
+            "final_obs": obs,
+            "action_mask": jnp.where(done, self.action_mask(hs_r), info["action_mask"]),
+        }
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), hs_r, new)
+        return jnp.where(done, obs_r, obs), new, r, term, trunc, info

@@ -1,0 +1,120 @@
+"""Option targets, Safe, initiation and termination (paper, Table 1) on hand-built states."""
+
+import jax
+import numpy as np
+import pytest
+
+import optdrive
+from optdrive.options import core
+from optdrive.options.core import E, LL, LR, M, VD, VI, OptionParams
+from optdrive.sim import SimConfig
+
+from ..sim.helpers import build
+
+ENV = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
+P, OP = ENV.default_params, OptionParams()
+FAR = {"s": 1500.0, "lane": 0, "v": 20.0}  # keeps the state at N = 4 without interfering
+
+
+@jax.jit
+def _status(state):
+    state = ENV.with_bounds(state, P)
+    return core.status(ENV.road, P, OP, state, ENV.config.d_max)
+
+
+def status_of(vehicles):
+    return jax.tree_util.tree_map(np.asarray, _status(build(ENV.road, vehicles, n=4)))
+
+
+@pytest.mark.parametrize(
+    "d, lane_left, lane_right",
+    [
+        (1.8, 5.4, 1.8),  # centred, rightmost lane: no lane to the right, c_-1 = c_0
+        (5.4, 9.0, 1.8),  # centred, middle lane
+        (9.0, 9.0, 5.4),  # centred, leftmost lane
+        (2.3, 5.4, 1.8),  # off-centre left of the centre: the right target is its own centre
+        (6.0, 9.0, 5.4),
+        (4.9, 5.4, 1.8),  # right of the centre: the left target is its own lane's centre
+    ],
+)
+def test_lane_change_targets(d, lane_left, lane_right):
+    st = status_of([{"s": 0.0, "d": d, "v": 25.0}, FAR])
+    assert st.d_t[LL] == pytest.approx(lane_left, abs=1e-4)
+    assert st.d_t[LR] == pytest.approx(lane_right, abs=1e-4)
+    for o in (E, M, VD, VI):
+        assert st.d_t[o] == pytest.approx(d, abs=1e-4)  # lateral part inactive / kept
+    # a lane change is possible only where its target is at least eps_c away
+    assert st.available[LL] == (abs(lane_left - d) >= OP.eps_c)
+    assert st.available[LR] == (abs(lane_right - d) >= OP.eps_c)
+
+
+@pytest.mark.parametrize("v, down, up", [(25.3, 24.0, 26.0), (24.0, 22.0, 26.0), (0.5, 0.0, 2.0)])
+def test_velocity_targets(v, down, up):
+    st = status_of([{"s": 0.0, "lane": 1, "v": v}, FAR])
+    assert st.v_t[VD] == pytest.approx(down) and st.v_t[VI] == pytest.approx(up)
+    assert st.v_t[M] == pytest.approx(v) and st.v_t[LL] == pytest.approx(v)
+
+
+def test_free_road_everything_available_primitives_terminate():
+    st = status_of([{"s": 0.0, "lane": 1, "v": 25.0}, FAR])
+    assert st.available.all()
+    assert st.terminates[E] and st.terminates[M]
+    assert st.reason[E] == core.PRIMITIVE and st.reason[M] == core.PRIMITIVE
+    for o in (VD, VI, LL, LR):
+        assert not st.terminates[o] and st.reason[o] == core.CONTINUES
+
+
+def test_closing_in_on_a_slow_leader_leaves_only_braking():
+    st = status_of([{"s": 0.0, "lane": 0, "v": 30.0}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
+    assert st.available[E]
+    assert not st.available[M] and not st.available[VI] and not st.available[VD]
+    assert st.terminates[VD] and st.reason[VD] == core.UNSAFE
+    # emergency targets: brake as hard as allowed, keep the lateral position
+    assert st.v_t[E] < 30.0 - 5.0
+
+
+def test_lane_change_unsafe_with_a_vehicle_alongside():
+    st = status_of([{"s": 0.0, "lane": 0, "v": 25.0}, {"s": 2.0, "lane": 1, "v": 25.0}, FAR])
+    assert not st.safe[LL] and not st.available[LL]
+    assert st.terminates[LL] and st.reason[LL] == core.UNSAFE
+    # far enough behind in the target lane, and not faster: safe again
+    st = status_of([{"s": 0.0, "lane": 0, "v": 25.0}, {"s": -60.0, "lane": 1, "v": 25.0}, FAR])
+    assert st.available[LL]
+
+
+def test_lane_change_unsafe_when_a_fast_vehicle_approaches_in_the_target_lane():
+    """Safe checks the states between now and the target, not only the current one."""
+    st = status_of([{"s": 0.0, "lane": 0, "v": 20.0}, {"s": -25.0, "lane": 1, "v": 32.0}, FAR])
+    assert not st.available[LL]
+
+
+def test_too_slow_for_a_lane_change():
+    st = status_of([{"s": 0.0, "lane": 1, "v": 2.0}, FAR])
+    assert not st.available[LL] and not st.available[LR]
+    assert st.terminates[LL] and st.reason[LL] == core.TOO_SLOW
+
+
+def test_targets_reached_terminate():
+    st = status_of([{"s": 0.0, "lane": 1, "v": 24.005}, FAR])
+    assert st.v_t[VD] == pytest.approx(24.0)  # the next multiple of 2 m/s below 24.005
+    assert st.terminates[VD] and st.reason[VD] == core.REACHED
+    assert not st.terminates[VI]
+
+
+@pytest.mark.parametrize("side, d, target", [(LL, 5.37, 5.4), (LR, 5.43, 5.4)])
+def test_lane_change_arriving_at_the_centre_terminates(side, d, target):
+    """3 cm short of the new lane's centre the target is still that centre (not the next
+    lane): the option ends there as target reached."""
+    st = status_of([{"s": 0.0, "d": d, "v": 25.0}, FAR])
+    assert st.d_t[side] == pytest.approx(target, abs=1e-4)
+    assert st.terminates[side] and st.reason[side] == core.REACHED
+    # it may start again there: it re-centres and ends, after which the next lane is next
+    assert st.available[side]
+    centred = status_of([{"s": 0.0, "d": 5.405, "v": 25.0}, FAR])
+    assert abs(centred.d_t[side] - 5.4) == pytest.approx(3.6, abs=1e-2)
+
+
+def test_target_is_constant_across_the_lane_marking():
+    for d in (2.0, 3.0, 3.59, 3.61, 4.5, 5.3):
+        st = status_of([{"s": 0.0, "d": d, "v": 25.0}, FAR])
+        assert st.d_t[LL] == pytest.approx(5.4, abs=1e-4)

@@ -1,0 +1,127 @@
+"""The four master-action interfaces: masks, overrides, active options, safety."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import optdrive
+from optdrive.options import core
+from optdrive.options.core import E, LL, M, VD, VI
+from optdrive.options.hierarchy import MODES, HierarchicalEnv, HierState
+from optdrive.sim import SimConfig
+
+from ..sim.helpers import build
+
+ROAD_ENV = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
+P = ROAD_ENV.default_params
+FAR = {"s": 1500.0, "lane": 0, "v": 20.0}
+
+
+def hier_state(h, vehicles, active=(-1, -1)):
+    sim = h.env.with_bounds(build(h.env.road, vehicles, n=4), P)
+    return HierState(sim, jnp.array(active, jnp.int32), h._status(sim, P))
+
+
+def test_options_mask_keeps_a_running_option_and_overrides():
+    h = HierarchicalEnv(ROAD_ENV, "options")
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(VI, VI))
+    mask = np.asarray(h.action_mask(hs))
+    assert mask.tolist() == [i == VI for i in range(6)]  # vi runs: only vi is open
+    step = jax.jit(h.step_env)
+    _, new, *_, info = step(jax.random.PRNGKey(0), hs, jnp.int32(LL), P)
+    assert bool(info["option_overridden"]) and int(info["active"][0]) == VI
+    _, new, *_, info = step(jax.random.PRNGKey(0), hs, jnp.int32(VI), P)
+    assert not bool(info["option_overridden"])
+
+
+def test_options_choice_outside_mask_with_none_active_takes_emergency():
+    h = HierarchicalEnv(ROAD_ENV, "options")
+    # closing in on a slow leader: only the emergency option is available
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 30.0}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
+    assert np.asarray(h.action_mask(hs)).tolist() == [True] + [False] * 5
+    _, _, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(VI), P)
+    assert bool(info["option_overridden"]) and int(info["active"][0]) == E
+
+
+def test_combined_mask_when_only_the_longitudinal_option_terminates():
+    h = HierarchicalEnv(ROAD_ENV, "combined")
+    # lane change left running (not terminated); maintain (primitive) terminates every step
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(M, LL))
+    mask = np.asarray(h.action_mask(hs)).reshape(4, 4)  # rows: e, m, vd, vi; cols: e, m, ll, lr
+    assert mask[:, 2].all() and not mask[:, [0, 1, 3]].any()
+    # and the other way round: velocity change running, lateral maintain terminated
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(VD, M))
+    mask = np.asarray(h.action_mask(hs)).reshape(4, 4)
+    assert mask[2, :].tolist() == [True, True, True, False]  # no lane to the right of lane 0
+    assert not mask[[0, 1, 3], :].any()
+
+
+def test_combined_actions_decode_per_direction():
+    h = HierarchicalEnv(ROAD_ENV, "combined")
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR])
+    _, new, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(4 * 3 + 2), P)
+    assert np.asarray(info["active"]).tolist() == [VI, LL]
+    assert not bool(info["option_overridden"])
+    assert float(info["dv"]) > 0.0 and float(info["dd"]) > 0.0  # speeding up, moving left
+
+
+def test_emergency_option_terminates_every_step_with_reason():
+    h = HierarchicalEnv(ROAD_ENV, "options")
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(M, M))
+    _, _, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(VD), P)
+    assert int(info["termination_reason"][0]) == core.PRIMITIVE
+
+
+def _random_master(mode, key, mask):
+    """A uniformly random master over the open choices (mask), as in the paper's warm-up."""
+    if mode == "continuous":
+        return jax.random.uniform(key, (2,), minval=-1, maxval=1)
+    k1, k2 = jax.random.split(key)
+    logits = jnp.where(mask, 0.0, -jnp.inf)
+    pick = jax.random.categorical(k1, logits)
+    if mode == "hybrid":
+        return (jax.random.uniform(k2, (), minval=-1, maxval=1), pick)
+    return pick
+
+
+DENSE = optdrive.make(config=SimConfig(n_vehicles=80))
+
+
+@pytest.mark.parametrize("mode", MODES)
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), density=st.floats(2.0, 16.0))
+def test_random_master_never_leaves_bounds_nor_collides(mode, seed, density):
+    h = HierarchicalEnv(DENSE, mode)
+    params = DENSE.default_params.replace(density_min=density, density_max=density)
+    run = _rollout_fn(h, mode)
+    dv, dd, bounds, term, oc = (np.asarray(x) for x in run(jax.random.PRNGKey(seed), params))
+    assert not term.any(), f"ego collision in mode {mode}"
+    tol = 1e-4
+    assert np.all(dv >= bounds[:, 0] - tol) and np.all(dv <= bounds[:, 1] + tol)
+    assert np.all(dd >= bounds[:, 2] - tol) and np.all(dd <= bounds[:, 3] + tol)
+
+
+_ROLLOUTS = {}
+
+
+def _rollout_fn(h, mode, steps=400):
+    if mode in _ROLLOUTS:
+        return _ROLLOUTS[mode]
+
+    def run(key, params):
+        k0, k1 = jax.random.split(key)
+        _, hs = h.reset(k0, params)
+
+        def body(hs, k):
+            ka, ks = jax.random.split(k)
+            a = _random_master(mode, ka, h.action_mask(hs))
+            _, hs2, _, term, _, info = h.step(ks, hs, a, params)
+            return hs2, (info["dv"], info["dd"], info["bounds"], term, info["other_collisions"])
+
+        return jax.lax.scan(body, hs, jax.random.split(k1, steps))[1]
+
+    _ROLLOUTS[mode] = jax.jit(run)
+    return _ROLLOUTS[mode]
