@@ -30,7 +30,7 @@ def test_check_env_every_mode(mode):
         assert np.all(np.isfinite(obs)) and not term
         if mode != "continuous":
             assert info["action_mask"].shape == (n,)
-            assert "active" in info and "termination_reason" in info
+            assert "active_options" in info and "termination_reason" in info
     env.close()
 
 
@@ -41,12 +41,12 @@ def test_options_mode_override_flag_and_bad_choices():
     running = [o for o in (2, 3) if mask[o]]  # a velocity change lasts several steps
     assert running, "no velocity change available at the start"
     _, _, _, _, info = env.step(running[0])
-    assert not info["option_overridden"] and int(info["active"][0]) == running[0]
+    assert not info["option_overridden"] and int(info["active_options"][0]) == running[0]
     mask = env.action_masks()
     assert mask.sum() == 1 and mask[running[0]]  # only the running option is open
     other = (running[0] + 3) % 6
     _, _, _, _, info = env.step(other)
-    assert info["option_overridden"] and int(info["active"][0]) == running[0]
+    assert info["option_overridden"] and int(info["active_options"][0]) == running[0]
     for bad in (6, -1, 2.5, np.array([1, 2])):
         with pytest.raises(ValueError, match="action"):
             env.step(bad)

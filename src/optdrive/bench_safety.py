@@ -18,24 +18,13 @@ import jax
 import jax.numpy as jnp
 
 from optdrive.agents.idm_ego import idm_ego_action
-from optdrive.options.hierarchy import MODES, HierarchicalEnv
+from optdrive.options.hierarchy import MODES, HierarchicalEnv, random_master
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density
 from optdrive.sim.env import Env
 
 BAND = 0.25
 """Half width (m) of the lane-centre band used to time lane changes."""
-
-
-def random_master(mode: str, key, mask):
-    """A uniformly random master: continuous parts in [-1, 1], discrete over open choices."""
-    if mode == "continuous":
-        return jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0)
-    k1, k2 = jax.random.split(key)
-    pick = jax.random.categorical(k1, jnp.where(mask, 0.0, -jnp.inf))
-    if mode == "hybrid":
-        return (jax.random.uniform(k2, (), minval=-1.0, maxval=1.0), pick)
-    return pick
 
 
 def _band(road, d):

@@ -24,6 +24,9 @@ class Render:
 
     policy: str = "idm"
     """Ego driver: 'idm' (the IDM/MOBIL reference), 'random' or 'zero' (keep speed and lane)."""
+    mode: str = "continuous"
+    """Action interface: 'continuous', or options / combined / hybrid with --policy random
+    (a random master over the open options; the frames show the active options)."""
     steps: int = 600
     """MDP steps to simulate (0.1 s each)."""
     out: Path = Path("ride.gif")
@@ -53,7 +56,8 @@ def render(cmd: Render) -> dict:
         raise ValueError(f"steps={cmd.steps}: must be >= 1")
     env = Env(SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario))
     params = env.default_params
-    states, rewards, infos = rollout(env, cmd.policy, cmd.steps, jax.random.PRNGKey(cmd.seed))
+    key = jax.random.PRNGKey(cmd.seed)
+    states, rewards, infos = rollout(env, cmd.policy, cmd.steps, key, mode=cmd.mode)
     path = render_rollout(env, states, rewards, params, cmd.out, every=cmd.every, infos=infos)
     metrics = {
         "policy": cmd.policy,

@@ -6,7 +6,7 @@ import pytest
 
 import optdrive
 from optdrive.options import core
-from optdrive.options.core import E, LL, LR, M, VD, VI, OptionParams
+from optdrive.options.core import LL, LR, VD, VI, E, M, OptionParams
 from optdrive.sim import SimConfig
 
 from ..sim.helpers import build

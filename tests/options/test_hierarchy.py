@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 import optdrive
 from optdrive.options import core
-from optdrive.options.core import E, LL, M, VD, VI
-from optdrive.options.hierarchy import MODES, HierarchicalEnv, HierState
+from optdrive.options.core import LL, VD, VI, E, M
+from optdrive.options.hierarchy import MODES, HierarchicalEnv, HierState, random_master
 from optdrive.sim import SimConfig
 
 from ..sim.helpers import build
@@ -32,7 +32,7 @@ def test_options_mask_keeps_a_running_option_and_overrides():
     assert mask.tolist() == [i == VI for i in range(6)]  # vi runs: only vi is open
     step = jax.jit(h.step_env)
     _, new, *_, info = step(jax.random.PRNGKey(0), hs, jnp.int32(LL), P)
-    assert bool(info["option_overridden"]) and int(info["active"][0]) == VI
+    assert bool(info["option_overridden"]) and int(info["active_options"][0]) == VI
     _, new, *_, info = step(jax.random.PRNGKey(0), hs, jnp.int32(VI), P)
     assert not bool(info["option_overridden"])
 
@@ -43,7 +43,7 @@ def test_options_choice_outside_mask_with_none_active_takes_emergency():
     hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 30.0}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
     assert np.asarray(h.action_mask(hs)).tolist() == [True] + [False] * 5
     _, _, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(VI), P)
-    assert bool(info["option_overridden"]) and int(info["active"][0]) == E
+    assert bool(info["option_overridden"]) and int(info["active_options"][0]) == E
 
 
 def test_combined_mask_when_only_the_longitudinal_option_terminates():
@@ -63,7 +63,7 @@ def test_combined_actions_decode_per_direction():
     h = HierarchicalEnv(ROAD_ENV, "combined")
     hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR])
     _, new, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(4 * 3 + 2), P)
-    assert np.asarray(info["active"]).tolist() == [VI, LL]
+    assert np.asarray(info["active_options"]).tolist() == [VI, LL]
     assert not bool(info["option_overridden"])
     assert float(info["dv"]) > 0.0 and float(info["dd"]) > 0.0  # speeding up, moving left
 
@@ -73,18 +73,6 @@ def test_emergency_option_terminates_every_step_with_reason():
     hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(M, M))
     _, _, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(VD), P)
     assert int(info["termination_reason"][0]) == core.PRIMITIVE
-
-
-def _random_master(mode, key, mask):
-    """A uniformly random master over the open choices (mask), as in the paper's warm-up."""
-    if mode == "continuous":
-        return jax.random.uniform(key, (2,), minval=-1, maxval=1)
-    k1, k2 = jax.random.split(key)
-    logits = jnp.where(mask, 0.0, -jnp.inf)
-    pick = jax.random.categorical(k1, logits)
-    if mode == "hybrid":
-        return (jax.random.uniform(k2, (), minval=-1, maxval=1), pick)
-    return pick
 
 
 DENSE = optdrive.make(config=SimConfig(n_vehicles=80))
@@ -117,7 +105,7 @@ def _rollout_fn(h, mode, steps=400):
 
         def body(hs, k):
             ka, ks = jax.random.split(k)
-            a = _random_master(mode, ka, h.action_mask(hs))
+            a = random_master(mode, ka, h.action_mask(hs))
             _, hs2, _, term, _, info = h.step(ks, hs, a, params)
             return hs2, (info["dv"], info["dd"], info["bounds"], term, info["other_collisions"])
 
@@ -125,3 +113,48 @@ def _rollout_fn(h, mode, steps=400):
 
     _ROLLOUTS[mode] = jax.jit(run)
     return _ROLLOUTS[mode]
+
+
+def _drive(h, hs, choice, steps):
+    """Keep choosing `choice`; record (d, v, active, reason) after every step."""
+
+    def body(hs, k):
+        _, hs2, _, term, _, info = h.step_env(k, hs, choice, P)
+        return hs2, (hs2.sim.d[0], hs2.sim.v[0], info["active_options"], info["termination_reason"])
+
+    keys = jax.random.split(jax.random.PRNGKey(0), steps)
+    return [np.asarray(x) for x in jax.jit(lambda hs: jax.lax.scan(body, hs, keys)[1])(hs)]
+
+
+@pytest.mark.parametrize("v0", [30.0, 22.0])
+def test_lane_change_option_in_the_env_is_comfortable(v0):
+    """Through the whole stack (mask, option policy, sigma_pwl, controllers, RK4)."""
+    h = HierarchicalEnv(ROAD_ENV, "options")
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": v0}, FAR])
+    d, v, active, reason = _drive(h, hs, jnp.int32(LL), 90)
+    # info at step k says why the option of step k - 1 ended in the state step k starts from
+    ended = np.flatnonzero(reason[:, 0] == core.REACHED)
+    assert ended.size >= 1 and np.all(active[: ended[0], 0] == LL)
+    n = ended[0]  # the option ran for steps 0 .. n - 1
+    assert np.all(reason[:n, 0] == core.CONTINUES)
+    duration = n * ROAD_ENV.config.dt
+    assert 4.5 <= duration <= 5.5, duration
+    path = np.concatenate([[1.8], d[:n]])
+    assert np.all(np.diff(path) >= -1e-4)
+    assert path.max() <= 5.4 + 0.05 and abs(path[-1] - 5.4) < 0.05
+    acc = np.diff(path, 2) / ROAD_ENV.config.dt**2
+    assert np.abs(acc).max() <= 1.5
+    np.testing.assert_allclose(v[:n], v0, atol=1e-3)  # single options keep the speed
+
+
+def test_velocity_change_option_keeps_comfortable_acceleration():
+    h = HierarchicalEnv(ROAD_ENV, "options")
+    hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": 20.0}, FAR])
+    d, v, active, reason = _drive(h, hs, jnp.int32(VI), 40)
+    n = np.flatnonzero(reason[:, 0] == core.REACHED)[0]
+    path = np.concatenate([[20.0], v[:n]])
+    accel = np.diff(path) / ROAD_ENV.config.dt
+    assert accel.max() <= 2.0 + 1e-3 and accel.min() >= -1e-4
+    assert path.max() <= 22.0 + 1e-4 and abs(path[-1] - 22.0) < 0.01
+    assert reason[n, 0] == core.REACHED
+    np.testing.assert_allclose(d[:n], 5.4, atol=1e-3)

@@ -131,7 +131,7 @@ class HierarchicalEnv:
         x, active, hinfo = self.low_level(hs, action, params)
         obs, sim, r, term, trunc, info = self.env.step_env(key, hs.sim, x, params)
         new = HierState(sim, active, self._status(sim, params))
-        info = {**info, **hinfo, "active": active, "action_mask": self.action_mask(new)}
+        info = {**info, **hinfo, "active_options": active, "action_mask": self.action_mask(new)}
         return obs, new, r, term, trunc, info
 
     def step(self, key, hs: HierState, action, params=None):
@@ -148,3 +148,14 @@ class HierarchicalEnv:
         }
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), hs_r, new)
         return jnp.where(done, obs_r, obs), new, r, term, trunc, info
+
+
+def random_master(mode: str, key, mask):
+    """A uniformly random master: continuous parts in [-1, 1], discrete over open choices."""
+    if mode == "continuous":
+        return jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0)
+    k1, k2 = jax.random.split(key)
+    pick = jax.random.categorical(k1, jnp.where(mask, 0.0, -jnp.inf))
+    if mode == "hybrid":
+        return (jax.random.uniform(k2, (), minval=-1.0, maxval=1.0), pick)
+    return pick

@@ -55,7 +55,10 @@ Lateral acceleration is measured as the second difference of d over the steps,
 
 Starting off-centre (|e| < E - 0.05) the profile resumes at the speed a full lane change has
 at that e: seamless when the vehicle was mid-manoeuvre, a one-step jump of up to u_peak in
-lateral speed when it was not moving laterally (monotone and without overshoot anyway).
+lateral speed when it was not moving laterally (monotone and without overshoot anyway;
+measured second differences 10.5 m/s^2 from rest at e = 2.0 m, 5.6 m/s^2 at e = 0.3 m).
+A step that straddles a curvature change (curve entry or exit) moves d by ~0.02 m in
+lane keeping too (delta_nom uses the curvature at the step's start): 2.7 m/s^2 there.
 """
 
 from __future__ import annotations

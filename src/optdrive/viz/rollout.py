@@ -44,23 +44,31 @@ _ROLLOUTS: dict[tuple, Callable] = {}
 _LOCK = threading.Lock()
 
 
-def _rollout_fn(env, policy: str, steps: int):
-    cache_key = (type(env), env.config, policy, steps)
+def _rollout_fn(env, policy: str, steps: int, mode: str = "continuous"):
+    cache_key = (type(env), env.config, policy, steps, mode)
     with _LOCK:
         fn = _ROLLOUTS.get(cache_key)
         if fn is not None:
             return fn
-        act = POLICIES[policy]
+        if mode == "continuous":
+            driver, act = env, POLICIES[policy]
+        else:  # a uniformly random master over the open choices of that hierarchy
+            from optdrive.options.hierarchy import HierarchicalEnv, random_master
+
+            driver = HierarchicalEnv(env, mode)
+
+            def act(env, key, hs, params):
+                return random_master(mode, key, driver.action_mask(hs))
 
         def run(key, params):
             k_reset, k_loop = jax.random.split(key)
-            _, state0 = env.reset(k_reset, params)
+            _, state0 = driver.reset(k_reset, params)
 
             def body(carry, k):
                 state, done = carry
                 k_act, k_step = jax.random.split(k)
                 action = act(env, k_act, state, params)
-                _, new, r, term, trunc, info = env.step_env(k_step, state, action, params)
+                _, new, r, term, trunc, info = driver.step_env(k_step, state, action, params)
                 new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
                 active = ~done
                 info = {
@@ -75,6 +83,9 @@ def _rollout_fn(env, policy: str, steps: int):
 
             keys = jax.random.split(k_loop, steps)
             _, (states, rewards, infos) = jax.lax.scan(body, (state0, jnp.zeros((), bool)), keys)
+            if mode != "continuous":
+                states = states.sim
+                infos.pop("action")  # a tuple in the hybrid mode; the references are in dv, dd
             return states, rewards, infos
 
         fn = jax.jit(run)
@@ -82,7 +93,7 @@ def _rollout_fn(env, policy: str, steps: int):
         return fn
 
 
-def rollout(env, policy: str, steps: int, key, params=None):
+def rollout(env, policy: str, steps: int, key, params=None, mode: str = "continuous"):
     """Run one episode of at most `steps` steps with the ego under `policy`.
 
     Args:
@@ -92,6 +103,8 @@ def rollout(env, policy: str, steps: int, key, params=None):
         steps: number of steps scanned (static: one compile per value).
         key: a JAX PRNG key (or an int seed); it draws the initial state and the actions.
         params: EnvParams; env.default_params if None.
+        mode: "continuous" (default), or a hierarchy ("options", "combined", "hybrid")
+            driven by a uniformly random master over the open choices (policy "random").
 
     Returns:
         (states, rewards, infos): the SimState after each step with a leading time axis
@@ -100,12 +113,16 @@ def rollout(env, policy: str, steps: int, key, params=None):
     """
     if policy not in POLICIES:
         raise ValueError(f"policy={policy!r}: must be one of {sorted(POLICIES)}")
+    if mode not in ("continuous", "options", "combined", "hybrid"):
+        raise ValueError(f"mode={mode!r}: must be continuous, options, combined or hybrid")
+    if mode != "continuous" and policy != "random":
+        raise ValueError(f"policy={policy!r}: mode={mode!r} takes a random master ('random')")
     if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1:
         raise ValueError(f"steps={steps!r}: must be an int >= 1")
     if isinstance(key, int | np.integer):
         key = jax.random.key(int(key))
     params = env.default_params if params is None else params
-    return _rollout_fn(env, policy, int(steps))(key, params)
+    return _rollout_fn(env, policy, int(steps), mode)(key, params)
 
 
 def _active_mask(states, infos) -> np.ndarray:
@@ -150,6 +167,19 @@ def episode_metrics(env, states, rewards, infos=None) -> dict[str, float]:
     return out
 
 
+def _option_text(infos, i) -> str | None:
+    """'options: vel_up / lane_left (ended: target_reached)' for step i, if options ran."""
+    if infos is None or "active_options" not in infos:
+        return None
+    from optdrive.options.core import OPTION_NAMES, REASON_NAMES
+
+    lon, lat = (int(x) for x in np.asarray(infos["active_options"])[i])
+    names = [OPTION_NAMES[o] if o >= 0 else "-" for o in (lon, lat)]
+    text = names[0] if lon == lat else f"{names[0]} / {names[1]}"
+    why = [REASON_NAMES[int(r)] for r in np.asarray(infos["termination_reason"])[i] if r > 1]
+    return f"option: {text}" + (f"  (ended: {', '.join(why)})" if why else "")
+
+
 def render_rollout(
     env,
     states,
@@ -189,7 +219,7 @@ def render_rollout(
                 params,
                 width_m=width_m,
                 size=size,
-                info={"reward": float(rewards[i])},
+                info={"reward": float(rewards[i]), "text": _option_text(infos, i)},
             )
 
     return write_video(frames(), out_path, fps=fps)
