@@ -99,6 +99,16 @@ class Road:
         return x, y, th
 
 
+def advance_pose(x: float, y: float, th: float, length: float, kappa: float):
+    """Pose (x, y, heading) after driving `length` (m) at curvature `kappa` (1/m) from a pose."""
+    if kappa == 0.0:
+        return x + length * math.cos(th), y + length * math.sin(th), th
+    th1 = th + kappa * length
+    x += (math.sin(th1) - math.sin(th)) / kappa
+    y += (math.cos(th) - math.cos(th1)) / kappa
+    return x, y, th1
+
+
 def build_road(segments, n_lanes: int, lane_width: float) -> Road:
     """Chain `segments` [(length, curvature), ...] into a Road, integrating the start poses."""
     lengths = np.array([seg[0] for seg in segments], dtype=np.float64)
@@ -108,14 +118,7 @@ def build_road(segments, n_lanes: int, lane_width: float) -> Road:
     starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
     xs, ys, ths = [0.0], [0.0], [0.0]
     for length, kap in zip(lengths[:-1], kappas[:-1], strict=True):
-        x, y, th = xs[-1], ys[-1], ths[-1]
-        if kap == 0.0:
-            x, y = x + length * math.cos(th), y + length * math.sin(th)
-        else:
-            th1 = th + kap * length
-            x += (math.sin(th1) - math.sin(th)) / kap
-            y += (math.cos(th) - math.cos(th1)) / kap
-            th = th1
+        x, y, th = advance_pose(xs[-1], ys[-1], ths[-1], length, kap)
         xs.append(x)
         ys.append(y)
         ths.append(th)

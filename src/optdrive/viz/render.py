@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon, Rectangle
 
+from optdrive.sim.road import advance_pose
 from optdrive.sim.state import EGO, IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
 __all__ = ["KIND_COLOURS", "render_frame"]
@@ -66,14 +67,13 @@ def _closure(road) -> np.ndarray:
     The 'straight' preset is a loop in s but not in the plane; adding this per lap keeps
     the picture continuous where the visible range wraps.
     """
-    x, y, th = float(road.seg_x[-1]), float(road.seg_y[-1]), float(road.seg_heading[-1])
-    length, kap = float(road.seg_length[-1]), float(road.seg_kappa[-1])
-    if kap == 0.0:
-        x, y = x + length * math.cos(th), y + length * math.sin(th)
-    else:
-        th1 = th + kap * length
-        x += (math.sin(th1) - math.sin(th)) / kap
-        y += (math.cos(th) - math.cos(th1)) / kap
+    x, y, _ = advance_pose(
+        float(road.seg_x[-1]),
+        float(road.seg_y[-1]),
+        float(road.seg_heading[-1]),
+        float(road.seg_length[-1]),
+        float(road.seg_kappa[-1]),
+    )
     return np.array([x - float(road.seg_x[0]), y - float(road.seg_y[0])])
 
 
