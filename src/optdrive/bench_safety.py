@@ -4,8 +4,10 @@ from calm to dense; counts ego collisions, bound violations and lane changes per
 With `--no-safety-too`, the same random masters also drive with the safety layer off
 (physical limits only, options unconstrained), so its effect is a measured figure.
 Lane changes are measured the same way in every mode, from the ego's lateral motion: one
-starts when the ego leaves a lane-centre band (|c0| < 0.25 m) and completes when it
-enters the band of another lane (returning to the same lane abandons it).
+starts when the ego leaves the band |c0| < 0.25 m around its lane centre and completes
+when it is centred (|c0| < 0.05 m, the options' tolerance) in another lane; coming back
+centred to the same lane abandons it. Its time runs from the last step the ego was
+centred in the old lane to the first step it is centred in the new one.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ from optdrive.sim.config import max_vehicles_for_density
 from optdrive.sim.env import Env
 
 BAND = 0.25
-"""Half width (m) of the lane-centre band used to time lane changes."""
+"""Leaving this distance (m) from the lane centre starts a lane change."""
+CENTRED = 0.05
+"""Within this distance (m) of a lane centre the ego is centred (start and end times)."""
 
 
-def _band(road, d):
+def _lane_and_offset(road, d):
     lane = road.lane_of(d)
-    return jnp.where(jnp.abs(road.lane_center(lane) - d) < BAND, lane, -1)
+    return lane, jnp.abs(road.lane_center(lane) - d)
 
 
 def _cell_runner(env: Env, driver: str, steps: int):
@@ -41,11 +45,13 @@ def _cell_runner(env: Env, driver: str, steps: int):
         k0, k1 = jax.random.split(key)
         _, hs = h.reset(k0, params)
         zero = jnp.zeros((), jnp.int32)
-        band = _band(road, hs.sim.d[0])
-        carry0 = (hs, band, -jnp.ones((), jnp.int32), zero, jnp.zeros(5, jnp.int32), 0.0)
+        lane0, _ = _lane_and_offset(road, hs.sim.d[0])
+        # tracker: (last centred lane, its step, lane change origin or -1, its start step)
+        track0 = (lane0, zero, -jnp.ones((), jnp.int32), zero)
+        carry0 = (hs, track0, jnp.zeros(5, jnp.int32), 0.0)
 
         def body(carry, k):
-            hs, band, origin, t0, cnt, lc_time = carry
+            hs, (c_lane, c_t, origin, t0), cnt, lc_time = carry
             ka, ks = jax.random.split(k)
             if driver == "idm":
                 a = idm_ego_action(env, hs.sim, params)
@@ -61,24 +67,31 @@ def _cell_runner(env: Env, driver: str, steps: int):
                 | (info["dd"] > b[3] + tol)
             )
             t = hs.sim.t + 1
-            now = _band(road, hs2.sim.d[0])
-            start = (origin < 0) & (band >= 0) & (now < 0)
-            arrive = (origin >= 0) & (now >= 0)
-            done_lc = arrive & (now != origin)
+            lane, off = _lane_and_offset(road, hs2.sim.d[0])
+            centred = off < CENTRED
+            start = (origin < 0) & (off >= BAND)
+            arrive = (origin >= 0) & centred
+            done_lc = arrive & (lane != origin)
             lc_time = lc_time + jnp.where(done_lc, (t - t0) * env.config.dt, 0.0)
-            origin = jnp.where(start, band, jnp.where(arrive, -1, origin))
-            t0 = jnp.where(start, t, t0)
-            ended = term | trunc
-            origin = jnp.where(ended, -1, origin)
-            now = jnp.where(ended, _band(road, hs2.sim.d[0]), now)
+            t0 = jnp.where(start, c_t, t0)
+            origin = jnp.where(start, c_lane, jnp.where(arrive, -1, origin))
+            c_lane = jnp.where(centred, lane, c_lane)
+            c_t = jnp.where(centred, t, c_t)
+            ended = term | trunc  # the tracker restarts with the next episode
+            lane_r, _ = _lane_and_offset(road, hs2.sim.d[0])
+            track = (
+                jnp.where(ended, lane_r, c_lane),
+                jnp.where(ended, 0, c_t),
+                jnp.where(ended, -1, origin),
+                t0,
+            )
             add = jnp.stack(
                 [term, viol, start & ~ended, done_lc & ~ended, info["other_collisions"] > 0]
             ).astype(jnp.int32)
-            cnt = cnt + add
-            return (hs2, now, origin, t0, cnt, lc_time), None
+            return (hs2, track, cnt + add, lc_time), None
 
         carry, _ = jax.lax.scan(body, carry0, jax.random.split(k1, steps))
-        return carry[4], carry[5]
+        return carry[2], carry[3]
 
     return jax.jit(jax.vmap(run_one))
 
