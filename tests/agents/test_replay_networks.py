@@ -1,0 +1,62 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from optdrive.agents import replay
+from optdrive.agents.networks import (
+    Actor,
+    Critic,
+    HybridCritic,
+    QNetwork,
+    apply_twins,
+    init_twins,
+)
+
+EX = {"obs": jnp.zeros(3), "a": jnp.zeros((), jnp.int32), "r": jnp.zeros(())}
+
+
+def _batch(start, n):
+    i = jnp.arange(start, start + n)
+    return {"obs": jnp.stack([i, i, i], 1).astype(jnp.float32), "a": i, "r": i * 0.5}
+
+
+def test_replay_ring_buffer_wraps_and_counts():
+    buf = replay.init(EX, 5)
+    buf = replay.add(buf, _batch(0, 3))
+    assert int(buf.size) == 3 and int(buf.ptr) == 3
+    buf = replay.add(buf, _batch(3, 4))  # 7 written into 5 slots: 5, 6 overwrite 0, 1
+    assert int(buf.size) == 5 and int(buf.ptr) == 2
+    np.testing.assert_array_equal(np.asarray(buf.data["a"]), [5, 6, 2, 3, 4])
+    np.testing.assert_allclose(np.asarray(buf.data["r"]), [2.5, 3.0, 1.0, 1.5, 2.0])
+
+
+def test_replay_samples_only_filled_slots_and_is_jittable():
+    buf = replay.add(replay.init(EX, 100), _batch(10, 7))
+    out = jax.jit(replay.sample, static_argnums=2)(buf, jax.random.PRNGKey(0), 500)
+    a = np.asarray(out["a"])
+    assert set(a.tolist()) == set(range(10, 17))  # every filled slot, nothing else
+    np.testing.assert_allclose(np.asarray(out["obs"])[:, 0], a)  # fields stay aligned
+
+
+def test_replay_bad_capacity():
+    with pytest.raises(ValueError, match="capacity"):
+        replay.init(EX, 0)
+
+
+def test_network_shapes_and_twins_differ():
+    obs = jnp.ones((7, 66))
+    key = jax.random.PRNGKey(0)
+    critic = Critic()
+    tw = init_twins(critic, key, obs, jnp.zeros((7, 2)))
+    q = apply_twins(critic, tw, obs, jnp.zeros((7, 2)))
+    assert q.shape == (2, 7) and not np.allclose(q[0], q[1])
+    qn = QNetwork(16)
+    assert qn.apply(qn.init(key, obs), obs).shape == (7, 16)
+    hc = HybridCritic(4)
+    assert hc.apply(hc.init(key, obs, jnp.zeros((7, 1))), obs, jnp.zeros((7, 1))).shape == (7, 4)
+    actor = Actor(2)
+    mu = actor.apply(actor.init(key, obs), obs * 100)
+    assert mu.shape == (7, 2) and np.all(np.abs(np.asarray(mu)) <= 1.0)
+    sizes = [x.shape for x in jax.tree_util.tree_leaves(actor.init(key, obs))]
+    assert (66, 32) in sizes and (32, 16) in sizes and (16, 8) in sizes and (8, 2) in sizes
