@@ -14,9 +14,6 @@ from pathlib import Path
 
 import tyro
 
-from optdrive.bench import SimBench
-from optdrive.bench_safety import SafetyBench
-
 
 @dataclass
 class Render:
@@ -73,18 +70,20 @@ def render(cmd: Render) -> dict:
     return metrics
 
 
-BENCHES = {"sim": SimBench, "safety": SafetyBench}
+BENCHES = ("sim", "safety")
 
 
 def _bench(argv: list[str]) -> None:
-    from optdrive.bench import run_sim_bench
-    from optdrive.bench_safety import run_safety_bench
+    # imported here, after _use_all_cores: nothing may start the JAX backend before
+    from optdrive.bench import SimBench, run_sim_bench
+    from optdrive.bench_safety import SafetyBench, run_safety_bench
 
-    if not argv or argv[0] not in BENCHES:
+    benches = {"sim": (SimBench, run_sim_bench), "safety": (SafetyBench, run_safety_bench)}
+    if not argv or argv[0] not in benches:
         print(f"usage: optdrive bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)
         raise SystemExit(2)
-    cfg = tyro.cli(BENCHES[argv[0]], args=argv[1:], prog=f"optdrive bench {argv[0]}")
-    {"sim": run_sim_bench, "safety": run_safety_bench}[argv[0]](cfg)
+    cls, run = benches[argv[0]]
+    run(tyro.cli(cls, args=argv[1:], prog=f"optdrive bench {argv[0]}"))
 
 
 def _use_all_cores() -> None:

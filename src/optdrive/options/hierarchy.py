@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from optdrive.options import core
@@ -24,8 +25,10 @@ from optdrive.sim.env import Env
 from optdrive.sim.state import SimState
 
 MODES = ("continuous", "options", "combined", "hybrid")
-_LONG = jnp.array(LONGITUDINAL)
-_LAT = jnp.array(LATERAL)
+# NumPy, not jnp: importing this module must not start the JAX backend (the CLI sets the
+# host device count before that)
+_LONG = np.array(LONGITUDINAL, np.int32)
+_LAT = np.array(LATERAL, np.int32)
 
 
 @struct.dataclass
@@ -60,6 +63,7 @@ class HierarchicalEnv:
     # ---- masks --------------------------------------------------------------------------
     def _direction_mask(self, st: OptionStatus, prev, choices):
         """(K,) open choices among option ids `choices` given the active id `prev`."""
+        choices = jnp.asarray(choices)
         term = (prev < 0) | st.terminates[jnp.maximum(prev, 0)]
         hot = choices == prev
         return jnp.where(term, st.available[choices], hot), term
@@ -86,6 +90,7 @@ class HierarchicalEnv:
 
     def _choose(self, st, prev, choices, pick):
         """Chosen option id and whether the pick was overridden (one direction)."""
+        choices = jnp.asarray(choices)
         mask, term = self._direction_mask(st, prev, choices)
         pick = jnp.clip(pick, 0, choices.shape[0] - 1)
         ok = mask[pick]
