@@ -103,3 +103,18 @@ def test_render_rollout_writes_gif(env, idm_run, tmp_path):
     )
     assert iio.imread(path, index=None).shape[0] == STEPS // 15
     assert [p.name for p in tmp_path.iterdir()] == ["idm.gif"]
+
+
+def test_video_gets_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    import numpy as np
+
+    from optdrive.viz.video import write_video
+
+    frames = [np.full((8, 8, 3), i * 40, np.uint8) for i in range(3)]
+    path = write_video(frames, tmp_path / "p.gif", fps=5)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~umask

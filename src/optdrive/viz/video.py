@@ -81,6 +81,10 @@ def write_video(frames: Iterable, path, fps: float = 10) -> Path:
             _write_mp4(_checked(frames, shape), tmp, fps)
         if not shape:
             raise ValueError("frames: no frames to write")
+        # mkstemp makes the file 0600; give the video the usual permissions (umask applies)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
