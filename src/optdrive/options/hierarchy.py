@@ -21,7 +21,7 @@ from flax import struct
 from optdrive.options import core
 from optdrive.options.core import LATERAL, LONGITUDINAL, OptionParams, OptionStatus, status
 from optdrive.options.policies import references
-from optdrive.sim.env import Env
+from optdrive.sim.env import Env, select_tree
 from optdrive.sim.state import SimState
 
 MODES = ("continuous", "options", "combined", "hybrid")
@@ -151,7 +151,7 @@ class HierarchicalEnv:
             "final_obs": obs,
             "action_mask": jnp.where(done, self.action_mask(hs_r), info["action_mask"]),
         }
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), hs_r, new)
+        new = select_tree(done, hs_r, new)
         return jnp.where(done, obs_r, obs), new, r, term, trunc, info
 
 

@@ -23,6 +23,11 @@ from optdrive.sim.traffic import traffic_actions
 from optdrive.sim.vehicle import lateral_control, longitudinal_control, rk4_step
 
 
+def select_tree(cond, on_true, on_false):
+    """Pytree of leaves `on_true` where the scalar `cond` holds, else `on_false`."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(cond, a, b), on_true, on_false)
+
+
 class Env:
     """Highway environment for one SimConfig. Methods are pure; jit them at the top."""
 
@@ -155,7 +160,7 @@ class Env:
         obs_r, state_r = self.reset(key_reset, params)
         done = term | trunc
         info = {**info, "final_obs": obs}
-        state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state_r, new)
+        state = select_tree(done, state_r, new)
         obs = jnp.where(done, obs_r, obs)
         return obs, state, r, term, trunc, info
 

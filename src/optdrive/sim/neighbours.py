@@ -45,7 +45,7 @@ def pair_geometry(road: Road, state: SimState):
 
     ahead[i, j] in [0, L): arc length from i forward to j; behind[i, j] = L - ahead[i, j].
     Vehicles are ordered by (s, index), so for equal s the larger index is ahead at 0.
-    Also returns the sum of half lengths and the mask of valid, distinct pairs.
+    Also returns the mask of valid, distinct pairs.
     """
     n, length = state.n, road.length
     idx = jnp.arange(n)
@@ -54,9 +54,8 @@ def pair_geometry(road: Road, state: SimState):
     tie_behind = (f == 0.0) & (idx[None, :] < idx[:, None])
     ahead = jnp.where(tie_behind, length, f)
     behind = length - ahead
-    half = 0.5 * (state.length[:, None] + state.length[None, :])
     pair = state.valid[:, None] & state.valid[None, :] & (idx[:, None] != idx[None, :])
-    return ahead, behind, half, pair
+    return ahead, behind, pair
 
 
 def _masked_nearest(gap, mask, axis, last=False):
@@ -84,7 +83,7 @@ def lane_neighbours_pairwise(road: Road, state: SimState) -> LaneNeighbours:
     Equal distances resolve as in the (s, index) order: the lowest index leads, the
     highest index follows.
     """
-    ahead, behind, half, pair = pair_geometry(road, state)
+    ahead, behind, pair = pair_geometry(road, state)
     m = pair[:, :, None] & occupancy(road, state)[None, :, :]  # (N_i, N_j, L)
     lead_idx, lead_d = _masked_nearest(ahead[:, :, None], m, axis=1)
     foll_idx, foll_d = _masked_nearest(behind[:, :, None], m, axis=1, last=True)

@@ -55,7 +55,8 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float):
     le, we = state.length[0], state.width[0]
     ds = road.delta_s(se, state.s) * gap_scale(road)  # (N,)
     others = state.valid & (jnp.arange(state.n) != 0)
-    visible = others & (jnp.abs(ds) <= d_max) & (params.safety_layer > 0.5)
+    on = params.safety_layer > 0.5  # off: physical limits and road edges only
+    visible = others & (jnp.abs(ds) <= d_max) & on
     gap = jnp.abs(ds) - 0.5 * (le + state.length)
     half_w = 0.5 * (we + state.width) + params.margin_d
     overlap = jnp.abs(state.d - de) < half_w
@@ -64,8 +65,8 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float):
     lead = visible & overlap & ahead
     v_hi = jnp.min(jnp.where(lead, max_follower_speed(gap, state.v, b, xs), BIG))
     occluded = max_follower_speed(d_max - 0.5 * le, 0.0, b, xs)
-    v_hi = jnp.where(params.safety_layer > 0.5, jnp.minimum(v_hi, occluded), v_hi)
-    margin_v = jnp.where(params.safety_layer > 0.5, params.margin_v, 0.0)
+    v_hi = jnp.where(on, jnp.minimum(v_hi, occluded), v_hi)
+    margin_v = jnp.where(on, params.margin_v, 0.0)
     dv_hi = jnp.minimum(v_hi - margin_v, params.v_max) - ve
     dv_hi = jnp.maximum(dv_hi, -ve)  # cannot brake below standstill
 

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from optdrive.agents.idm_ego import idm_ego_action
+from optdrive.sim.env import select_tree
 from optdrive.viz.render import render_frame
 from optdrive.viz.video import check_video_path, write_video
 
@@ -69,7 +70,7 @@ def _rollout_fn(env, policy: str, steps: int, mode: str = "continuous"):
                 k_act, k_step = jax.random.split(k)
                 action = act(env, k_act, state, params)
                 _, new, r, term, trunc, info = driver.step_env(k_step, state, action, params)
-                new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
+                new = select_tree(done, state, new)
                 active = ~done
                 info = {
                     **info,
