@@ -1,0 +1,161 @@
+"""What the learners share: their state, behaviour-policy sampling, Adam and Polyak steps.
+
+A learner is an object of pure methods over a `LearnerState` pytree (jit and vmap them at
+the top). Master actions are stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int):
+  continuous: C = 2, a_disc unused;  options / combined: C = 0;  hybrid: C = 1.
+Gradient steps take the step index `step` as an unbatched scalar: the stride conditions
+(`step % stride == 0`) then stay real branches under a vmap over seeds.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from optdrive.agents.config import AgentConfig
+from optdrive.agents.targets import masked_argmax
+
+
+@struct.dataclass
+class LearnerState:
+    critic: Any  # twin parameter sets, leading axis 2
+    critic_target: Any
+    critic_opt: Any
+    actor: Any  # {} for the DQN learners
+    actor_target: Any
+    actor_opt: Any
+
+
+def first_twin(params):
+    """Parameters of twin 1 (index 0) out of a stacked pair."""
+    return jax.tree_util.tree_map(lambda x: x[0], params)
+
+
+def polyak(target, online, tau):
+    """tau * online + (1 - tau) * target, leafwise."""
+    return optax.incremental_update(online, target, tau)
+
+
+def adam_step(tx: optax.GradientTransformation, params, grads, opt_state):
+    updates, opt_state = tx.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
+
+
+def every(step, stride: int, fn, operand):
+    """fn(operand) where step % stride == 0, else operand (a real branch if step is unbatched)."""
+    if stride == 1:
+        return fn(operand)
+    return jax.lax.cond(step % stride == 0, fn, lambda x: x, operand)
+
+
+def epsilon_greedy(key, q, mask, eps):
+    """Index (...,) of the best open choice of q (..., n), or with probability eps a
+    uniformly random open one (mask (..., n) bool)."""
+    k_coin, k_pick = jax.random.split(key)
+    greedy = masked_argmax(q, mask)
+    rand = jax.random.categorical(k_pick, jnp.where(mask, 0.0, -jnp.inf))
+    return jnp.where(jax.random.uniform(k_coin, greedy.shape) < eps, rand, greedy)
+
+
+def truncated_gaussian(key, mu, sigma):
+    """A sample of N(mu, sigma^2) truncated to [-1, 1] (elementwise); mu itself if sigma = 0."""
+    s = jnp.maximum(sigma, 1e-6)
+    z = jax.random.truncated_normal(key, (-1.0 - mu) / s, (1.0 - mu) / s, jnp.shape(mu))
+    return jnp.where(sigma > 0, jnp.clip(mu + s * z, -1.0, 1.0), mu)
+
+
+def smoothed_target_action(key, mu_next, cfg: AgentConfig):
+    """TD3 target policy smoothing: clip(mu'(s') + clip(N(0, sigma_c^2), -c, c), -1, 1)."""
+    noise = cfg.target_noise * jax.random.normal(key, mu_next.shape)
+    noise = jnp.clip(noise, -cfg.target_noise_clip, cfg.target_noise_clip)
+    return jnp.clip(mu_next + noise, -1.0, 1.0)
+
+
+def twin_mse(q, y):
+    """Sum over the twins of their mean squared TD errors: q (2, B), y (B,) -> ()."""
+    return jnp.sum(jnp.mean((q - y[None]) ** 2, axis=-1))
+
+
+def random_master_pair(key, mask, cont_dim: int):
+    """Uniform master action (a_cont (C,), a_disc ()) over [-1, 1]^C and the open choices."""
+    k_c, k_d = jax.random.split(key)
+    a_cont = jax.random.uniform(k_c, (cont_dim,), minval=-1.0, maxval=1.0)
+    a_disc = jax.random.categorical(k_d, jnp.where(mask, 0.0, -jnp.inf)).astype(jnp.int32)
+    return a_cont, a_disc
+
+
+class Learner:
+    """Interface of the four learners (see td3, options_dqn, pdqn)."""
+
+    setup: str
+    cont_dim: int  # C
+    n_choices: int  # size of the action mask
+
+    def __init__(self, cfg: AgentConfig, obs_size: int):
+        self.cfg, self.obs_size = cfg, obs_size
+        self.tx_critic = optax.adam(cfg.lr_critic)
+        self.tx_actor = optax.adam(cfg.lr_actor)
+
+    # -- to implement ---------------------------------------------------------------------
+    def init(self, key) -> LearnerState:
+        raise NotImplementedError
+
+    def act(self, ls: LearnerState, obs, mask, key, eps, sigma):
+        """Behaviour policy: (a_cont (C,), a_disc ()) for one observation (O,)."""
+        raise NotImplementedError
+
+    def update(self, ls: LearnerState, batch: dict, key, step):
+        """One gradient step on a batch (leading axis B): (state, metrics dict)."""
+        raise NotImplementedError
+
+    # -- shared ---------------------------------------------------------------------------
+    def greedy(self, ls: LearnerState, obs, mask):
+        """The greedy master policy (eps = sigma = 0)."""
+        return self.act(ls, obs, mask, jax.random.PRNGKey(0), 0.0, 0.0)
+
+    def random_action(self, key, mask):
+        return random_master_pair(key, mask, self.cont_dim)
+
+    def master(self, a_cont, a_disc):
+        """Stored pair -> the master action of HierarchicalEnv in this setup's mode."""
+        if self.setup == "continuous":
+            return a_cont
+        if self.setup == "hybrid":
+            return (a_cont[0], a_disc)
+        return a_disc
+
+    def example_transition(self) -> dict:
+        """One transition as the replay buffer stores it (shapes and dtypes)."""
+        o, n = jnp.zeros(self.obs_size, jnp.float32), self.n_choices
+        return {
+            "obs": o,
+            "a_cont": jnp.zeros(self.cont_dim, jnp.float32),
+            "a_disc": jnp.zeros((), jnp.int32),
+            "reward": jnp.zeros((), jnp.float32),
+            "next_obs": o,
+            "terminated": jnp.zeros((), bool),
+            "next_mask": jnp.zeros(n, bool),  # open choices in s' given the options of s
+            "avail": jnp.zeros(n, bool),  # lateral options available (initiation) in s
+        }
+
+
+SETUPS = ("continuous", "options", "combined", "hybrid")
+
+
+def make_learner(setup: str, cfg: AgentConfig, obs_size: int) -> Learner:
+    """The learner of `setup` (one of SETUPS)."""
+    from optdrive.agents.options_dqn import OptionsDQN
+    from optdrive.agents.pdqn import PDQN
+    from optdrive.agents.td3 import TD3
+
+    if setup == "continuous":
+        return TD3(cfg, obs_size)
+    if setup in ("options", "combined"):
+        return OptionsDQN(cfg, obs_size, combined=setup == "combined")
+    if setup == "hybrid":
+        return PDQN(cfg, obs_size)
+    raise ValueError(f"setup={setup!r}: must be one of {SETUPS}")

@@ -1,0 +1,104 @@
+"""P-DQN over hybrid options (Algorithm 3): a continuous Delta-v~ and a lateral option.
+
+Hybrid critic twins q(s, (v~, .)) (v~ in, one output per lateral option e, m, ll, lr),
+actor mu(s) in [-1, 1] for v~ (reaching the simulator through sigma_pwl on the bounds).
+  v~'  = clip(mu'(s') + clip(eps, -c, c), -1, 1)                  (target smoothing)
+  o'   = argmax_{o in next_mask} q_1(s', (v~', o))                 (u(s', o_d))
+  y    = r + gamma (1 - term) min_i q'_i(s', (v~', o'))
+  L_q  = sum_i mean (q_i(s, (v~, o)) - y)^2
+  L_mu = -mean sum_{o in O_av_d(s)} q_1(s, (mu(s), o)) + lambda_s mean (mu(s') - v~)^2
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from optdrive.agents.base import (
+    Learner,
+    LearnerState,
+    adam_step,
+    epsilon_greedy,
+    every,
+    first_twin,
+    polyak,
+    smoothed_target_action,
+    truncated_gaussian,
+    twin_mse,
+)
+from optdrive.agents.networks import Actor, HybridCritic, apply_twins, init_twins
+from optdrive.agents.targets import (
+    clipped_double_option_target,
+    hybrid_actor_objective,
+    pick,
+    smoothness,
+)
+
+
+class PDQN(Learner):
+    setup = "hybrid"
+    cont_dim = 1
+    n_choices = 4
+
+    def __init__(self, cfg, obs_size):
+        super().__init__(cfg, obs_size)
+        self.critic = HybridCritic(self.n_choices, cfg.critic_hidden)
+        self.actor = Actor(self.cont_dim, cfg.actor_hidden)
+
+    def init(self, key) -> LearnerState:
+        k_c, k_a = jax.random.split(key)
+        o, v = jnp.zeros(self.obs_size), jnp.zeros(self.cont_dim)
+        critic = init_twins(self.critic, k_c, o, v)
+        actor = self.actor.init(k_a, o)
+        return LearnerState(
+            critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
+        )
+
+    def act(self, ls, obs, mask, key, eps, sigma):
+        k_v, k_o = jax.random.split(key)
+        v = truncated_gaussian(k_v, self.actor.apply(ls.actor, obs), sigma)
+        q = self.critic.apply(first_twin(ls.critic), obs, v)
+        return v, epsilon_greedy(k_o, q, mask, eps).astype(jnp.int32)
+
+    def critic_target(self, ls, b, key):
+        v_next = smoothed_target_action(
+            key, self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
+        )
+        q_online = self.critic.apply(first_twin(ls.critic), b["next_obs"], v_next)
+        q_target = apply_twins(self.critic, ls.critic_target, b["next_obs"], v_next)
+        return clipped_double_option_target(
+            q_online, q_target, b["next_mask"], b["reward"], b["terminated"], self.cfg.gamma
+        )
+
+    def actor_loss(self, actor, critic, b):
+        q = self.critic.apply(first_twin(critic), b["obs"], self.actor.apply(actor, b["obs"]))
+        smooth = smoothness(self.actor.apply(actor, b["next_obs"]), b["a_cont"])
+        return hybrid_actor_objective(q, b["avail"]) + self.cfg.smooth_lambda * smooth
+
+    def update(self, ls, b, key, step):
+        cfg = self.cfg
+        y = self.critic_target(ls, b, key)
+
+        def loss(c):
+            q = pick(apply_twins(self.critic, c, b["obs"], b["a_cont"]), b["a_disc"][None])
+            return twin_mse(q, y), jnp.mean(q)
+
+        (lq, q_mean), g = jax.value_and_grad(loss, has_aux=True)(ls.critic)
+        critic, critic_opt = adam_step(self.tx_critic, ls.critic, g, ls.critic_opt)
+
+        def actor_step(x):
+            actor, opt, _ = x
+            la, ga = jax.value_and_grad(self.actor_loss)(actor, critic, b)
+            return (*adam_step(self.tx_actor, actor, ga, opt), la)
+
+        nan = jnp.full((), jnp.nan)
+        actor, actor_opt, la = every(
+            step, cfg.actor_stride, actor_step, (ls.actor, ls.actor_opt, nan)
+        )
+
+        def target_step(t):
+            return polyak(t[0], critic, cfg.tau), polyak(t[1], actor, cfg.tau)
+
+        c_t, a_t = every(step, cfg.target_stride, target_step, (ls.critic_target, ls.actor_target))
+        new = LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt)
+        return new, {"critic_loss": lq, "q_mean": q_mean, "actor_loss": la}

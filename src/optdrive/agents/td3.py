@@ -1,0 +1,93 @@
+"""STD3: TD3 with the smoothness term, over the normalised continuous action (the baseline).
+
+Critic twins q(s, a~) (64 x 32), actor mu(s) in [-1, 1]^2 (32 x 16 x 8, tanh); the action
+reaches the simulator through sigma_pwl on the state-dependent bounds (in `Env`), so the
+learner works in the normalised space throughout.
+  y      = r + gamma (1 - term) min_i q'_i(s', clip(mu'(s') + clip(eps, -c, c), -1, 1))
+  L_q    = sum_i mean (q_i(s, a~) - y)^2
+  L_mu   = -mean q_1(s, mu(s)) + lambda_s mean |mu(s') - a~|^2       (every actor_stride)
+  targets <- tau online + (1 - tau) targets                          (every target_stride)
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from optdrive.agents.base import (
+    Learner,
+    LearnerState,
+    adam_step,
+    every,
+    first_twin,
+    polyak,
+    smoothed_target_action,
+    truncated_gaussian,
+    twin_mse,
+)
+from optdrive.agents.networks import Actor, Critic, apply_twins, init_twins
+from optdrive.agents.targets import smoothness, td3_target
+
+
+class TD3(Learner):
+    setup = "continuous"
+    cont_dim = 2
+    n_choices = 1
+
+    def __init__(self, cfg, obs_size):
+        super().__init__(cfg, obs_size)
+        self.critic = Critic(cfg.critic_hidden)
+        self.actor = Actor(self.cont_dim, cfg.actor_hidden)
+
+    def init(self, key) -> LearnerState:
+        k_c, k_a = jax.random.split(key)
+        o, a = jnp.zeros(self.obs_size), jnp.zeros(self.cont_dim)
+        critic = init_twins(self.critic, k_c, o, a)
+        actor = self.actor.init(k_a, o)
+        return LearnerState(
+            critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
+        )
+
+    def act(self, ls, obs, mask, key, eps, sigma):
+        mu = self.actor.apply(ls.actor, obs)
+        return truncated_gaussian(key, mu, sigma), jnp.zeros((), jnp.int32)
+
+    def critic_target(self, ls, b, key):
+        a_next = smoothed_target_action(
+            key, self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
+        )
+        q_next = apply_twins(self.critic, ls.critic_target, b["next_obs"], a_next)
+        return td3_target(q_next, b["reward"], b["terminated"], self.cfg.gamma)
+
+    def actor_loss(self, actor, critic, b):
+        q = self.critic.apply(first_twin(critic), b["obs"], self.actor.apply(actor, b["obs"]))
+        smooth = smoothness(self.actor.apply(actor, b["next_obs"]), b["a_cont"])
+        return -jnp.mean(q) + self.cfg.smooth_lambda * smooth
+
+    def update(self, ls, b, key, step):
+        cfg = self.cfg
+        y = self.critic_target(ls, b, key)
+
+        def loss(c):
+            q = apply_twins(self.critic, c, b["obs"], b["a_cont"])
+            return twin_mse(q, y), jnp.mean(q)
+
+        (lq, q_mean), g = jax.value_and_grad(loss, has_aux=True)(ls.critic)
+        critic, critic_opt = adam_step(self.tx_critic, ls.critic, g, ls.critic_opt)
+
+        def actor_step(x):
+            actor, opt, _ = x
+            la, ga = jax.value_and_grad(self.actor_loss)(actor, critic, b)
+            return (*adam_step(self.tx_actor, actor, ga, opt), la)
+
+        nan = jnp.full((), jnp.nan)
+        actor, actor_opt, la = every(
+            step, cfg.actor_stride, actor_step, (ls.actor, ls.actor_opt, nan)
+        )
+
+        def target_step(t):
+            return polyak(t[0], critic, cfg.tau), polyak(t[1], actor, cfg.tau)
+
+        c_t, a_t = every(step, cfg.target_stride, target_step, (ls.critic_target, ls.actor_target))
+        new = LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt)
+        return new, {"critic_loss": lq, "q_mean": q_mean, "actor_loss": la}
