@@ -23,7 +23,7 @@ from optdrive.sim.env import select_tree
 from optdrive.viz.render import render_frame
 from optdrive.viz.video import check_video_path, write_video
 
-__all__ = ["POLICIES", "episode_metrics", "render_rollout", "rollout"]
+__all__ = ["POLICIES", "episode_metrics", "render_rollout", "rollout", "rollout_master"]
 
 
 def _idm(env, key, state, params):
@@ -124,6 +124,40 @@ def rollout(env, policy: str, steps: int, key, params=None, mode: str = "continu
         key = jax.random.key(int(key))
     params = env.default_params if params is None else params
     return _rollout_fn(env, policy, int(steps), mode)(key, params)
+
+
+def rollout_master(henv, act: Callable, steps: int, key, params=None):
+    """One episode of a hierarchy `henv` (options.HierarchicalEnv) under a master policy.
+
+    act(key, hier_state, obs) -> master action (e.g. a trained learner's greedy choice).
+    Returns (states, rewards, infos) as `rollout` does (states: the SimStates).
+    """
+    if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1:
+        raise ValueError(f"steps={steps!r}: must be an int >= 1")
+    params = henv.default_params if params is None else params
+
+    def run(key, params):
+        k_reset, k_loop = jax.random.split(key)
+        obs0, hs0 = henv.reset(k_reset, params)
+
+        def body(carry, k):
+            obs, hs, done = carry
+            k_act, k_step = jax.random.split(k)
+            action = act(k_act, hs, obs)
+            obs2, new, r, term, trunc, info = henv.step_env(k_step, hs, action, params)
+            new = select_tree(done, hs, new)
+            obs2 = jnp.where(done, obs, obs2)
+            active = ~done
+            info = {**info, "active": active, "terminated": term & active}
+            info["truncated"] = trunc & active
+            r = jnp.where(done, 0.0, r)
+            return (obs2, new, done | term | trunc), (new.sim, r, info)
+
+        carry = (obs0, hs0, jnp.zeros((), bool))
+        _, out = jax.lax.scan(body, carry, jax.random.split(k_loop, steps))
+        return out
+
+    return jax.jit(run)(key, params)
 
 
 def _active_mask(states, infos) -> np.ndarray:

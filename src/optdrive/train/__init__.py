@@ -1,0 +1,6 @@
+"""Training: configuration, the compiled training loop, evaluation, runs on disk."""
+
+from optdrive.train.config import TrainConfig
+from optdrive.train.loop import Trainer, TrainState, make_train
+
+__all__ = ["TrainConfig", "TrainState", "Trainer", "make_train"]

@@ -1,0 +1,96 @@
+"""Checkpoints: pytrees saved as one uncompressed .npz, written atomically, checked on load.
+
+A file is written to a temporary name in the same folder and renamed over the target, so
+a run killed mid-write keeps its previous checkpoint. Loading checks the zip CRCs (every
+array is read) and that every leaf of the expected tree is present with its shape and
+dtype; any mismatch is a ValueError naming the file and the leaf.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: corrupt, or of another configuration."""
+
+
+def _keyed_leaves(tree) -> dict:
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {jax.tree_util.keystr(path): leaf for path, leaf in flat}
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def save(path: Path, tree, meta: dict | None = None) -> None:
+    """Write `tree` (and a JSON-able `meta` dict) to `path` (.npz) atomically."""
+    path = Path(path)
+    arrays = {k: np.asarray(v) for k, v in _keyed_leaves(tree).items()}
+    arrays["__meta__"] = np.frombuffer(json.dumps(meta or {}).encode(), np.uint8)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load(path: Path, template):
+    """(tree shaped like `template`, meta) from `path`; `template` may be abstract
+    (jax.eval_shape). Raises CheckpointError (a ValueError) if the file is corrupt or
+    does not match the template."""
+    path = Path(path)
+    expected = _keyed_leaves(template)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = set(z.files)
+            missing = [k for k in expected if k not in names]
+            if missing or "__meta__" not in names:
+                raise CheckpointError(
+                    f"{path}: not a checkpoint of this configuration (missing {missing[:3]})"
+                )
+            meta = json.loads(bytes(z["__meta__"]).decode())
+            leaves = []
+            for k, t in expected.items():
+                a = z[k]  # reading the member checks its CRC
+                if a.shape != tuple(t.shape) or a.dtype != np.dtype(t.dtype):
+                    raise CheckpointError(
+                        f"{path}: leaf {k} is {a.dtype}{list(a.shape)}, expected "
+                        f"{np.dtype(t.dtype)}{list(t.shape)} (a different configuration?)"
+                    )
+                leaves.append(a)
+    except CheckpointError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:  # JSONDecodeError too
+        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
+    treedef = jax.tree_util.tree_structure(template)
+    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in leaves]), meta

@@ -1,0 +1,272 @@
+"""`make_train(config) -> train(key)`: the paper's training loop as compiled JAX programs.
+
+One episode is one jitted call, vmapped over the R seeds:
+  1. a `lax.scan` over T environment steps: the behaviour policy (uniformly random open
+     choices during the warm-up, then epsilon-greedy / truncated Gaussian) acts through
+     the hierarchy, and the transitions go to each seed's replay buffer;
+  2. a `lax.scan` over as many gradient steps (none before the warm-up has passed).
+Evaluation (E greedy episodes per seed, vmapped) is a second jitted program. The Python
+outer loop over episodes only dispatches, logs and checkpoints (see `train.run`).
+Step counters are unbatched scalars, so the warm-up and stride conditions are real
+branches, not selects. A seed whose ego collides is reset in place (a branch taken only
+when some seed collided: with the safety layer, never so far).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from optdrive.agents import replay
+from optdrive.agents.base import LearnerState, make_learner
+from optdrive.agents.codec import Codec
+from optdrive.agents.config import exploration
+from optdrive.options.core import LATERAL
+from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.sim.config import EnvParams
+from optdrive.sim.env import Env, select_tree
+from optdrive.train.config import TrainConfig
+from optdrive.train.evaluate import make_evaluator
+
+_LAT = np.array(LATERAL, np.int32)
+
+
+@struct.dataclass
+class SeedState:
+    """Everything one seed carries from episode to episode (leading axis R when stacked)."""
+
+    learner: LearnerState
+    buffer: replay.Replay
+    key: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    seeds: SeedState  # leaves (R, ...)
+    env_steps: jnp.ndarray  # () int32 environment steps done per seed
+    grad_steps: jnp.ndarray  # () int32 gradient steps done per seed
+    episode: jnp.ndarray  # () int32 episodes done
+
+
+def _unalias(tree):
+    """`tree` with leaves that share a buffer copied: XLA may return one buffer for equal
+    outputs (targets = online at init, zero buffers), and a donated state must not."""
+    seen = set()
+
+    def fresh(x):
+        ptr = x.unsafe_buffer_pointer()
+        if ptr in seen:
+            return jnp.array(x, copy=True)
+        seen.add(ptr)
+        return x
+
+    return jax.tree_util.tree_map(fresh, tree)
+
+
+METRIC_KEYS = ("critic_loss", "q_mean", "actor_loss")
+
+
+class Trainer:
+    """The compiled pieces of one training configuration; `trainer(key)` trains."""
+
+    def __init__(self, config: TrainConfig):
+        self.config = c = config
+        self.env = Env(c.sim_config(), self.env_params())
+        self.params = self.env.default_params
+        self.henv = HierarchicalEnv(self.env, c.setup)
+        self.learner = make_learner(c.setup, c.agent, self.env.obs_size)
+        self.codec = Codec(self.learner.example_transition())
+        self.evaluator = make_evaluator(self.henv, self.learner, c.eval_len, c.eval_episodes)
+        self.episode = jax.jit(self._episode, donate_argnums=0)
+        self.evaluate = jax.jit(self._evaluate, static_argnames="policy")
+
+    def env_params(self) -> EnvParams:
+        c = self.config
+        return EnvParams(
+            density_min=c.density_min, density_max=c.density_max, max_steps=c.episode_steps
+        )
+
+    # -- state ----------------------------------------------------------------------------
+    def _init(self, key) -> TrainState:
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(self.config.seeds))
+
+        def one(k):
+            k_learner, k_run = jax.random.split(k)
+            buf = replay.init(self.codec.example_rows(), self.config.buffer_size)
+            return SeedState(self.learner.init(k_learner), buf, k_run)
+
+        zero = jnp.zeros((), jnp.int32)
+        return TrainState(jax.vmap(one)(keys), zero, zero, zero)
+
+    def init(self, key) -> TrainState:
+        """Fresh state of all R seeds; seed i starts from fold_in(key, i)."""
+        return _unalias(jax.jit(self._init)(key))
+
+    def state_shape(self, key) -> TrainState:
+        """The abstract state (shapes and dtypes, no memory): a template for loading."""
+        return jax.eval_shape(self._init, key)
+
+    def eval_key(self, key, index):
+        """Key of the evaluation after `index` episodes: the same episodes for every seed."""
+        return jax.random.fold_in(jax.random.fold_in(key, 2**31 - 1), index)
+
+    # -- one episode ----------------------------------------------------------------------
+    def _episode(self, ts: TrainState):
+        c, he, learner, params = self.config, self.henv, self.learner, self.params
+        T, warmup = c.episode_steps, c.warmup_steps
+        split4 = jax.vmap(lambda k: jax.random.split(k, 4))(ts.seeds.key)  # (R, 4, 2)
+        k_next, k_reset, k_env, k_upd = (split4[:, i] for i in range(4))
+        obs, hs = jax.vmap(he.reset, (0, None))(k_reset, params)
+        step_keys = jax.vmap(lambda k: jax.random.split(k, T))(k_env).swapaxes(0, 1)
+        ls = ts.seeds.learner
+
+        def act_and_step(g, obs, hs, ls, key):
+            k_act, k_env = jax.random.split(key)
+            mask = he.action_mask(hs)
+            eps, sigma = exploration(c.agent, g - warmup)
+            a = jax.lax.cond(
+                g < warmup,
+                lambda: learner.random_action(k_act, mask),
+                lambda: learner.act(ls, obs, mask, k_act, eps, sigma),
+            )
+            obs2, hs2, r, term, _, info = he.step_env(k_env, hs, learner.master(*a), params)
+            avail = hs.status.available[_LAT]  # O_av_d(s) of the hybrid actor loss
+            trans = {
+                "obs": obs,
+                "a_cont": a[0],
+                "a_disc": a[1],
+                "reward": r,
+                "next_obs": obs2,
+                "terminated": term,
+                "next_mask": info["action_mask"],
+                "avail": avail
+                if learner.setup == "hybrid"
+                else jnp.zeros_like(info["action_mask"]),
+            }
+            stats = {"reward": r, "collision": term, "speed": hs2.sim.v[0]}
+            return obs2, hs2, trans, stats
+
+        def env_body(carry, xs):
+            obs, hs = carry
+            t, keys = xs
+            g = ts.env_steps + t
+            obs2, hs2, trans, stats = jax.vmap(act_and_step, (None, 0, 0, 0, 0))(
+                g, obs, hs, ls, keys
+            )
+
+            def reset_collided(x):
+                o, h = x
+                rk = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
+                o_r, h_r = jax.vmap(he.reset, (0, None))(rk, params)
+                return jax.vmap(select_tree)(trans["terminated"], (o_r, h_r), (o, h))
+
+            carry = jax.lax.cond(
+                jnp.any(trans["terminated"]), reset_collided, lambda x: x, (obs2, hs2)
+            )
+            return carry, (trans, stats)
+
+        _, (trans, stats) = jax.lax.scan(env_body, (obs, hs), (jnp.arange(T), step_keys))
+        trans = jax.tree_util.tree_map(lambda x: x.swapaxes(0, 1), trans)  # (R, T, ...)
+        buffers = jax.vmap(replay.add)(ts.seeds.buffer, self.codec.encode(trans))
+
+        # gradient steps: one per environment step of this episode taken after the warm-up
+        n_upd = jnp.clip(ts.env_steps + T - jnp.maximum(ts.env_steps, warmup), 0, T)
+        upd_keys = jax.vmap(lambda k: jax.random.split(k, T))(k_upd).swapaxes(0, 1)
+        B = c.agent.batch_size
+
+        def one_update(ls, buf, key, step):
+            k_s, k_u = jax.random.split(key)
+            batch = self.codec.decode(replay.sample(buf, k_s, B))
+            return learner.update(ls, batch, k_u, step)
+
+        def upd_body(i, carry):
+            ls, sums, counts = carry
+            ls, m = jax.vmap(one_update, (0, 0, 0, None))(
+                ls, buffers, upd_keys[i], ts.grad_steps + i
+            )
+            ok = {k: jnp.isfinite(v) for k, v in m.items()}  # actor_loss: NaN off-stride
+            sums = {k: sums[k] + jnp.where(ok[k], m[k], 0.0) for k in METRIC_KEYS}
+            counts = {k: counts[k] + ok[k] for k in METRIC_KEYS}
+            return ls, sums, counts
+
+        # a loop of n_upd iterations, not a scan over T with a branch: a branch per step
+        # copies the learner state in and out (measured: ~15 % of a gradient step)
+        zeros = {k: jnp.zeros((c.seeds,), jnp.float32) for k in METRIC_KEYS}
+        ls, sums, counts = jax.lax.fori_loop(0, n_upd, upd_body, (ls, zeros, zeros))
+        losses = {k: sums[k] / jnp.where(counts[k] > 0, counts[k], jnp.nan) for k in METRIC_KEYS}
+        metrics = {
+            "return": jnp.sum(stats["reward"], 0),
+            "reward_mean": jnp.mean(stats["reward"], 0),
+            "collisions": jnp.sum(stats["collision"], 0, dtype=jnp.int32),
+            "speed_mean": jnp.mean(stats["speed"], 0),
+            **losses,
+        }
+        new = TrainState(
+            SeedState(ls, buffers, k_next),
+            ts.env_steps + T,
+            ts.grad_steps + n_upd,
+            ts.episode + 1,
+        )
+        return new, metrics
+
+    # -- evaluation -----------------------------------------------------------------------
+    def _evaluate(self, learner_states, key, policy: str = "greedy"):
+        """Metrics (R, E) of E evaluation episodes per seed (the same episodes for all)."""
+        return jax.vmap(lambda ls: self.evaluator(ls, key, policy))(learner_states)
+
+    # -- the whole run (in memory) --------------------------------------------------------
+    def eval_due(self, episodes_done: int) -> bool:
+        c = self.config
+        return episodes_done % c.eval_every == 0 or episodes_done == c.episodes
+
+    def __call__(
+        self,
+        key,
+        state: TrainState | None = None,
+        callback: Callable[[str, TrainState, dict, Any], None] | None = None,
+    ):
+        """Train from `state` (or a fresh one) to `config.episodes` episodes.
+
+        callback(kind, state, metrics, extra) is called with kind 'episode' after each
+        episode and 'eval' after each evaluation (extra: the evaluation index = episodes
+        done). Returns (final state, list of per-episode metrics as NumPy dicts).
+        """
+        ts = self.init(key) if state is None else state
+        history = []
+        if int(ts.episode) == 0 or self.eval_due(int(ts.episode)):
+            self._eval_and_report(ts, key, callback)  # (re)done on resume: deterministic
+        while int(ts.episode) < self.config.episodes:
+            t0 = time.perf_counter()
+            ts, metrics = self.episode(ts)
+            metrics = jax.tree_util.tree_map(np.asarray, metrics)
+            metrics["wall_s"] = time.perf_counter() - t0
+            history.append(metrics)
+            if callback is not None:
+                callback("episode", ts, metrics, int(ts.episode))
+            if self.eval_due(int(ts.episode)):
+                self._eval_and_report(ts, key, callback)
+        return ts, history
+
+    def _eval_and_report(self, ts, key, callback):
+        n = int(ts.episode)
+        m = self.evaluate(ts.seeds.learner, self.eval_key(key, n))
+        m = jax.tree_util.tree_map(np.asarray, m)
+        if callback is not None:
+            callback("eval", ts, m, n)
+        return m
+
+
+@functools.lru_cache(maxsize=8)
+def make_train(config: TrainConfig) -> Trainer:
+    """The training program of `config`: call the result with a PRNG key to train.
+
+    Trainers are pure (no state between calls), so equal configs share one Trainer and
+    its compiled programs."""
+    return Trainer(config)

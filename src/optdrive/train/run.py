@@ -1,0 +1,176 @@
+"""A training run on disk: `runs/NAME/` with its config, logs, checkpoints and parameters.
+
+  config.json           the TrainConfig (a resume must match it, episodes aside)
+  episodes.csv          one row per episode and seed (training return, losses, ...)
+  eval.csv              one row per evaluation and seed (E greedy episodes each)
+  tb/                   TensorBoard scalars of both
+  checkpoint.npz        the whole training state (replay buffers, optimisers, keys) of the
+                        last checkpoint, replaced atomically: `--resume` continues from it
+  params/ep0000.npz     learner parameters of every seed at each evaluation (for selection)
+  final.npz             learner parameters of every seed after the last episode
+  summary.json          written at the end: wall-clock, steps, last evaluation
+Nothing of a run is overwritten by a new run: an existing run directory needs --resume.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from optdrive.train import checkpoint
+from optdrive.train.config import TrainConfig
+from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, TensorBoard, truncate_csv
+from optdrive.train.loop import Trainer, TrainState, make_train
+
+
+def _config_diff(a: dict, b: dict, prefix="") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _config_diff(va, vb, f"{prefix}{k}.")
+        elif (list(va) if isinstance(va, tuple) else va) != (
+            list(vb) if isinstance(vb, tuple) else vb
+        ):
+            out.append(f"{prefix}{k} (run: {va!r}, given: {vb!r})")
+    return out
+
+
+def load_run_config(out: Path) -> TrainConfig:
+    path = Path(out) / "config.json"
+    if not path.exists():
+        raise ValueError(f"{out}: no run here (config.json missing)")
+    try:
+        return TrainConfig.from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, TypeError) as e:
+        raise ValueError(f"{path}: unreadable ({e})") from None
+
+
+def learner_params(ts: TrainState) -> dict:
+    """The parameters that define the policies (and the critics) of all seeds."""
+    ls = ts.seeds.learner
+    return {"critic": ls.critic, "actor": ls.actor}
+
+
+class Run:
+    """Callbacks of `Trainer.__call__` that log, evaluate-save and checkpoint to `out`."""
+
+    def __init__(self, trainer: Trainer, out: Path, start_episode: int, wall0: float, progress):
+        self.trainer, self.out, self.c = trainer, Path(out), trainer.config
+        (self.out / "params").mkdir(parents=True, exist_ok=True)
+        self.episodes = CsvLog(self.out / "episodes.csv", EPISODE_FIELDS)
+        self.evals = CsvLog(self.out / "eval.csv", EVAL_FIELDS)
+        self.tb = TensorBoard(self.out / "tb", purge_step=start_episode or None)
+        self.wall = wall0  # training wall-clock (s) before this process
+        self.last_eval = None
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=self.c.episodes, initial=start_episode, unit="ep", desc=self.c.setup
+            )
+
+    def __call__(self, kind, ts, m, n):
+        c = self.c
+        env_steps = n * c.episode_steps
+        if kind == "episode":
+            self.wall += float(m.pop("wall_s"))
+            rows = [
+                {"episode": n, "seed": i, "env_steps": env_steps, "wall_s": self.wall}
+                | {k: v[i] for k, v in m.items()}
+                for i in range(c.seeds)
+            ]
+            self.episodes.write(rows)
+            self.tb.scalars("train", m, env_steps)
+            if self.bar is not None:
+                self.bar.update(1)
+                self.bar.set_postfix(ret=f"{np.mean(m['return']):.1f}")
+            if n % c.checkpoint_every == 0 or n == c.episodes:
+                self.save_checkpoint(ts)
+        else:
+            ret = m["return"]  # (R, E)
+            agg = {k: np.asarray(v, np.float64).mean(axis=1) for k, v in m.items()}
+            agg["collisions"] = m["collisions"].sum(axis=1)
+            agg["return_min"], agg["return_max"] = ret.min(axis=1), ret.max(axis=1)
+            rows = [
+                {"episode": n, "seed": i, "env_steps": env_steps, "train_wall_s": self.wall}
+                | {k: v[i] for k, v in agg.items()}
+                for i in range(c.seeds)
+            ]
+            self.evals.write(rows)
+            self.tb.scalars("eval", agg, env_steps)
+            checkpoint.save(
+                self.out / "params" / f"ep{n:04d}.npz", learner_params(ts), {"episode": n}
+            )
+            self.last_eval = {k: float(np.mean(v)) for k, v in agg.items()}
+
+    def save_checkpoint(self, ts: TrainState) -> None:
+        meta = {"episode": int(ts.episode), "wall_s": self.wall, "config": self.c.to_dict()}
+        checkpoint.save(self.out / "checkpoint.npz", ts, meta)
+
+    def close(self):
+        self.episodes.close()
+        self.evals.close()
+        self.tb.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bool = True):
+    """Train `config` into the run directory `out` (or continue it with resume=True).
+
+    Every check happens before anything is written: a bad resume leaves the run as it was.
+    Returns the summary dict (also written to summary.json).
+    """
+    out = Path(out)
+    has_run = (out / "config.json").exists()
+    if has_run and not resume:
+        raise ValueError(f"{out}: a run exists here; pass --resume to continue it")
+    if resume and not has_run:
+        raise ValueError(f"{out}: nothing to resume (no config.json)")
+    trainer = make_train(config)
+    key = jax.random.PRNGKey(config.seed)
+    state, start, wall0 = None, 0, 0.0
+    if resume:
+        diff = _config_diff(load_run_config(out).protocol_dict(), config.protocol_dict())
+        if diff:
+            raise ValueError(f"{out}: config differs from the run's in " + "; ".join(diff))
+        ckpt = out / "checkpoint.npz"
+        if ckpt.exists():
+            template = trainer.state_shape(key)
+            state, meta = checkpoint.load(ckpt, template)
+            start, wall0 = int(state.episode), float(meta.get("wall_s", 0.0))
+            if start > config.episodes:
+                raise ValueError(
+                    f"{out}: the checkpoint is at episode {start}, past episodes={config.episodes}"
+                )
+        # logs past the checkpoint belong to episodes that will be redone; the evaluation
+        # at the checkpoint's episode is redone too (the kill may have come before it)
+        truncate_csv(out / "episodes.csv", EPISODE_FIELDS, start)
+        truncate_csv(out / "eval.csv", EVAL_FIELDS, start - 1)
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint.atomic_write_text(out / "config.json", config.to_json())
+    run = Run(trainer, out, start, wall0, progress)
+    t0 = time.perf_counter()
+    try:
+        ts, _ = trainer(key, state, callback=run)
+    finally:
+        run.close()
+    checkpoint.save(out / "final.npz", learner_params(ts), {"episode": int(ts.episode)})
+    summary = {
+        "setup": config.setup,
+        "seeds": config.seeds,
+        "episodes": int(ts.episode),
+        "env_steps_per_seed": int(ts.env_steps),
+        "grad_steps_per_seed": int(ts.grad_steps),
+        "train_wall_s": run.wall,
+        "process_wall_s": time.perf_counter() - t0,
+        "last_eval": run.last_eval,
+    }
+    checkpoint.atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    return summary
