@@ -40,3 +40,41 @@ def test_bench_sim_splits_the_batch_over_the_cores():
     )
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["devices_used"] == 2 and out["finite"]
+
+
+TINY_TRAIN = [
+    "--seeds", "2", "--episodes", "2", "--episode-steps", "40", "--warmup-steps", "40",
+    "--buffer-size", "400", "--eval-every", "1", "--eval-episodes", "2", "--eval-steps", "20",
+    "--n-vehicles", "20", "--density-min", "2", "--density-max", "3", "--batch-size", "16",
+    "--no-progress",
+]  # fmt: skip
+
+
+def test_train_evaluate_render_a_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--setup", "options", "--out", str(out), *TINY_TRAIN])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["episodes"] == 2 and summary["env_steps_per_seed"] == 80
+    for f in ("config.json", "episodes.csv", "eval.csv", "checkpoint.npz", "final.npz"):
+        assert (out / f).exists(), f
+    # resume with the run's own config, extended by one episode
+    main(["train", "--out", str(out), "--resume", "--episodes", "3", "--no-progress"])
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 3
+    main(["evaluate", str(out), "--scenario", "overtaking", "--steps", "30", "--json"])
+    ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert ev["seeds"] == [0, 1] and ev["mean"]["collisions"] == 0.0
+    assert len(ev["per_seed"]["return"]) == 2
+    gif = tmp_path / "policy.gif"
+    main(["render", "--run", str(out), "--steps", "15", "--out", str(gif), "--json"])
+    metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert gif.stat().st_size > 1000 and metrics["steps"] == 15
+
+
+def test_train_bad_input_names_the_field(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--out", str(tmp_path / "r"), "--warmup-steps", "10", "--no-progress"])
+    assert e.value.code == 2 and "agent.batch_size=64" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--out", str(tmp_path / "nothing"), "--resume"])
+    assert e.value.code == 2 and "no run here" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "nothing").exists()

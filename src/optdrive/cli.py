@@ -1,4 +1,4 @@
-"""Command line: `optdrive render | bench sim`.
+"""Command line: `optdrive train | evaluate | render | bench {sim,safety,train}`.
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -9,10 +9,13 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import tyro
+import tyro.conf
+
+from optdrive.train.config import TrainConfig  # no JAX backend starts on import
 
 
 @dataclass
@@ -40,6 +43,12 @@ class Render:
     """Render every k-th step."""
     json: bool = False
     """Print the metrics as one JSON object."""
+    run: Path | None = None
+    """Render the trained policy of this run directory (then --policy and --mode are
+    ignored; road and vehicle count come from the run)."""
+    which: str = "best"
+    """With --run: 'best' (the paper's selection rule), 'final' (seed 0 of the final
+    parameters) or an evaluated episode number (seed 0)."""
 
 
 def render(cmd: Render) -> dict:
@@ -51,13 +60,18 @@ def render(cmd: Render) -> dict:
 
     if cmd.steps < 1:
         raise ValueError(f"steps={cmd.steps}: must be >= 1")
-    env = Env(SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario))
-    params = env.default_params
     key = jax.random.PRNGKey(cmd.seed)
-    states, rewards, infos = rollout(env, cmd.policy, cmd.steps, key, mode=cmd.mode)
+    if cmd.run is not None:
+        env, states, rewards, infos = _rollout_run(cmd, key)
+        policy = f"{cmd.run} ({cmd.which})"
+    else:
+        env = Env(SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario))
+        states, rewards, infos = rollout(env, cmd.policy, cmd.steps, key, mode=cmd.mode)
+        policy = cmd.policy
+    params = env.default_params
     path = render_rollout(env, states, rewards, params, cmd.out, every=cmd.every, infos=infos)
     metrics = {
-        "policy": cmd.policy,
+        "policy": policy,
         "video": str(path),
         **episode_metrics(env, states, rewards, infos),
     }
@@ -70,15 +84,144 @@ def render(cmd: Render) -> dict:
     return metrics
 
 
-BENCHES = ("sim", "safety")
+def _rollout_run(cmd: Render, key):
+    """A rollout of a trained policy (greedy master of the run's learner)."""
+    import jax
+
+    from optdrive.options.hierarchy import HierarchicalEnv
+    from optdrive.sim import SimConfig
+    from optdrive.sim.env import Env
+    from optdrive.train.policy import load_policy
+    from optdrive.viz.rollout import rollout_master
+
+    cfg, trainer, ls, _ = load_policy(cmd.run, cmd.which)
+    ls = jax.tree_util.tree_map(lambda x: x[0], ls)
+    sim = SimConfig(n_vehicles=cfg.n_vehicles, road=cfg.road, scenario=cmd.scenario)
+    env = Env(sim, trainer.env_params())
+    he, learner = HierarchicalEnv(env, cfg.setup), trainer.learner
+
+    def act(k, hs, obs):
+        return learner.master(*learner.greedy(ls, obs, he.action_mask(hs)))
+
+    return (env, *rollout_master(he, act, cmd.steps, key))
+
+
+@dataclass
+class Train:
+    """Train one setup (R seeds vmapped) into a run directory; --resume continues it."""
+
+    out: Path = Path("runs/default")
+    """Run directory (created; an existing run needs --resume)."""
+    resume: bool = False
+    """Continue the run in --out from its last checkpoint (its config is the default; a
+    flag that changes anything but --episodes is an error)."""
+    progress: bool = True
+    """Show a progress bar."""
+    config: TrainConfig = field(default_factory=TrainConfig)
+    """The training configuration."""
+
+
+def _out_arg(argv: list[str]) -> Path | None:
+    for i, a in enumerate(argv):
+        if a == "--out" and i + 1 < len(argv):
+            return Path(argv[i + 1])
+        if a.startswith("--out="):
+            return Path(a.split("=", 1)[1])
+    return None
+
+
+def train(argv: list[str]) -> dict:
+    from optdrive.train.run import load_run_config, train_run
+
+    default = Train()
+    if "--resume" in argv:
+        out = _out_arg(argv) or default.out
+        default = Train(out=out, resume=True, config=load_run_config(out))
+    cmd = tyro.cli(
+        tyro.conf.OmitArgPrefixes[Train], args=argv, default=default, prog="optdrive train"
+    )
+    summary = train_run(cmd.config, cmd.out, resume=cmd.resume, progress=cmd.progress)
+    print(json.dumps(summary))
+    return summary
+
+
+@dataclass
+class Evaluate:
+    """Evaluate a trained run on a scenario at a fixed traffic density."""
+
+    run: tyro.conf.Positional[Path]
+    """Run directory."""
+    scenario: str = "random"
+    """'random' traffic, 'overtaking' (one slower vehicle ahead) or 'cut_in'."""
+    density: float | None = None
+    """Traffic density (vehicles / km / lane); default: the training range."""
+    which: str = "final"
+    """'final' (every seed's final parameters), 'best' (the selected policy) or an
+    evaluated episode number."""
+    policy: str = "greedy"
+    """'greedy' (the learned master) or 'random' (uniform over the open choices)."""
+    episodes: int = 10
+    """Episodes E per seed."""
+    steps: int = 0
+    """Steps per episode; 0: the run's evaluation length."""
+    seed: int = 0
+    """PRNG seed of the episodes (the same episodes for every seed of the run)."""
+    json: bool = False
+    """Print one JSON object."""
+
+
+def evaluate(cmd: Evaluate) -> dict:
+    import numpy as np
+
+    from optdrive.train.policy import evaluate_policy, load_policy
+
+    if cmd.episodes < 1 or cmd.steps < 0:
+        bad = "episodes" if cmd.episodes < 1 else "steps"
+        raise ValueError(f"{bad}={getattr(cmd, bad)}: must be >= {1 if bad == 'episodes' else 0}")
+    cfg, trainer, ls, seeds = load_policy(cmd.run, cmd.which)
+    m = evaluate_policy(
+        cfg, trainer, ls, cmd.scenario, cmd.density, cmd.episodes, cmd.steps or None,
+        cmd.policy, cmd.seed,
+    )  # fmt: skip
+    per_seed = {k: np.asarray(v, np.float64).mean(axis=1).tolist() for k, v in m.items()}
+    per_seed["collisions"] = np.asarray(m["collisions"]).sum(axis=1).tolist()
+    out = {
+        "run": str(cmd.run),
+        "setup": cfg.setup,
+        "which": cmd.which,
+        "policy": cmd.policy,
+        "scenario": cmd.scenario,
+        "density": cmd.density,
+        "seeds": seeds,
+        "per_seed": per_seed,
+        "mean": {k: float(np.mean(v)) for k, v in per_seed.items()},
+    }
+    if cmd.json:
+        print(json.dumps(out))
+    else:
+        keys = ["return", "reward_mean", "speed_mean", "right_lane_share", "collisions"]
+        print(f"{cfg.setup} ({cmd.which}, {cmd.policy}) on {cmd.scenario}, density {cmd.density}")
+        print(f"{'seed':>5}" + "".join(f"{k:>18}" for k in keys))
+        for i, s in enumerate(seeds):
+            print(f"{s:>5}" + "".join(f"{per_seed[k][i]:>18.4g}" for k in keys))
+        print(f"{'mean':>5}" + "".join(f"{out['mean'][k]:>18.4g}" for k in keys))
+    return out
+
+
+BENCHES = ("sim", "safety", "train")
 
 
 def _bench(argv: list[str]) -> None:
     # imported here, after _use_all_cores: nothing may start the JAX backend before
     from optdrive.bench import SimBench, run_sim_bench
     from optdrive.bench_safety import SafetyBench, run_safety_bench
+    from optdrive.bench_train import TrainBench, run_train_bench
 
-    benches = {"sim": (SimBench, run_sim_bench), "safety": (SafetyBench, run_safety_bench)}
+    benches = {
+        "sim": (SimBench, run_sim_bench),
+        "safety": (SafetyBench, run_safety_bench),
+        "train": (TrainBench, run_train_bench),
+    }
     if not argv or argv[0] not in benches:
         print(f"usage: optdrive bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)
         raise SystemExit(2)
@@ -94,13 +237,13 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {flag}={os.cpu_count() or 1}".strip()
 
 
-COMMANDS = {"render": Render, "bench": None}
+COMMANDS = ("train", "evaluate", "render", "bench")
 
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: optdrive {render,bench} [options]   (optdrive CMD --help for more)")
+        print(f"usage: optdrive {{{','.join(COMMANDS)}}} [options]   (optdrive CMD --help)")
         raise SystemExit(0 if argv else 2)
     cmd, rest = argv[0], argv[1:]
     try:
@@ -109,6 +252,10 @@ def main(argv: list[str] | None = None) -> None:
             _bench(rest)
         elif cmd == "render":
             render(tyro.cli(Render, args=rest, prog="optdrive render"))
+        elif cmd == "train":
+            train(rest)
+        elif cmd == "evaluate":
+            evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
         else:
             print(
                 f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}",

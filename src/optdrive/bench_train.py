@@ -1,0 +1,154 @@
+"""`optdrive bench train`: seed-steps per second of the training program, after compilation.
+
+A seed-step is one environment step plus one gradient step of one seed. The run uses the
+real training program (`train.loop.Trainer.episode`): one warm-up episode of random
+actions (no gradient steps; timed separately as `env_only_steps_per_s`), then
+ceil(steps / T) timed episodes of T environment steps followed by T gradient steps, all
+R seeds vmapped. By default the process is pinned to one core (`--cores 1`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+SETUPS = ("continuous", "options", "combined", "hybrid")
+
+
+@dataclass
+class TrainBench:
+    """Benchmark the training program of one setup (or all, side by side)."""
+
+    setup: Literal["continuous", "options", "combined", "hybrid", "all"] = "all"
+    """Setup to time; 'all' times the four one after the other (a fresh process each) and
+    adds each one's speed relative to continuous."""
+    seeds: int = 10
+    """Seeds R vmapped in the program."""
+    steps: int = 20000
+    """Timed environment steps (and as many gradient steps) per seed."""
+    episode_steps: int = 5000
+    """Episode length T (capped at --steps)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per seed (sets the memory footprint)."""
+    vehicles: int = 50
+    """Vehicle array size N."""
+    cores: int = 1
+    """CPU cores the process may use (pinned with sched_setaffinity); 0: leave as is."""
+    json: bool = False
+    """Print one JSON object instead of the table."""
+
+
+def _pin(cores: int) -> list[int] | None:
+    if cores <= 0 or not hasattr(os, "sched_setaffinity"):
+        return None
+    avail = sorted(os.sched_getaffinity(0))
+    if cores > len(avail):
+        raise ValueError(f"cores={cores}: only {len(avail)} available")
+    os.sched_setaffinity(0, set(avail[:cores]))
+    return avail[:cores]
+
+
+def bench_setup(setup: str, cmd: TrainBench) -> dict:
+    import jax
+
+    from optdrive.train import TrainConfig, make_train
+
+    T = min(cmd.episode_steps, cmd.steps)
+    episodes = math.ceil(cmd.steps / T)
+    cfg = TrainConfig(
+        setup=setup,
+        seeds=cmd.seeds,
+        episodes=episodes + 1,
+        episode_steps=T,
+        warmup_steps=T,
+        buffer_size=cmd.buffer_size,
+        n_vehicles=cmd.vehicles,
+    )
+    trainer = make_train(cfg)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    t0 = time.perf_counter()
+    episode = trainer.episode.lower(ts).compile()
+    compile_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    ts, m = episode(ts)  # warm-up: random actions, no gradient steps
+    jax.block_until_ready(m)
+    env_only = cmd.seeds * T / (time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    for _ in range(episodes):
+        ts, m = episode(ts)
+    jax.block_until_ready(m)
+    wall = time.perf_counter() - t0
+    assert int(ts.grad_steps) == episodes * T, "the timed episodes must all take gradient steps"
+    seed_steps = cmd.seeds * episodes * T
+    return {
+        "setup": setup,
+        "seeds": cmd.seeds,
+        "timed_steps_per_seed": episodes * T,
+        "seed_steps_per_s": seed_steps / wall,
+        "env_only_steps_per_s": env_only,
+        "compile_s": compile_s,
+        "wall_s": wall,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "collisions": int(m["collisions"].sum()),
+    }
+
+
+def _in_subprocess(setup: str, cmd: TrainBench) -> dict:
+    """One setup in a fresh process: its own peak memory, no allocator history."""
+    argv = [sys.executable, "-m", "optdrive.cli", "bench", "train", "--setup", setup, "--json"]
+    for f in dataclasses.fields(cmd):
+        if f.name not in ("setup", "json"):
+            argv += [f"--{f.name.replace('_', '-')}", str(getattr(cmd, f.name))]
+    res = subprocess.run(argv, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"bench train --setup {setup} failed:\n{res.stderr[-2000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])["results"][0]
+
+
+def run_train_bench(cmd: TrainBench) -> dict:
+    for name in ("seeds", "steps", "episode_steps", "buffer_size"):
+        if getattr(cmd, name) < 1:
+            raise ValueError(f"{name}={getattr(cmd, name)}: must be >= 1")
+    if cmd.setup == "all":  # side by side, each in its own process, one after the other
+        rows = [_in_subprocess(s, cmd) for s in SETUPS]
+        pinned = rows[0].get("cores")
+    else:
+        pinned = _pin(cmd.cores)
+        rows = [bench_setup(cmd.setup, cmd) | {"cores": pinned}]
+    import jax
+
+    base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == "continuous"), None)
+    for r in rows:
+        r["vs_continuous"] = r["seed_steps_per_s"] / base if base else None
+    out = {
+        "bench": "train",
+        "cores": pinned,
+        "backend": jax.default_backend(),
+        "buffer_size": cmd.buffer_size,
+        "results": rows,
+        **(dict(rows[0]) if len(rows) == 1 else {}),
+    }
+    if cmd.json:
+        print(json.dumps(out))
+    else:
+        print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}")
+        hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'env-only/s':>12}"
+        print(hdr + f"{'compile s':>11}{'peak RSS MB':>13}")
+        for r in rows:
+            ratio = f"{r['vs_continuous']:.2f}" if r["vs_continuous"] else "-"
+            print(
+                f"{r['setup']:<11}{r['seed_steps_per_s']:>14,.0f}{ratio:>10}"
+                f"{r['env_only_steps_per_s']:>12,.0f}{r['compile_s']:>11.1f}"
+                f"{r['peak_rss_mb']:>13,.0f}"
+            )
+    return out
