@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import jax
 import numpy as np
+
+from optdrive.atomic import atomic_path
 
 
 class CheckpointError(ValueError):
@@ -27,41 +28,23 @@ def _keyed_leaves(tree) -> dict:
     return {jax.tree_util.keystr(path): leaf for path, leaf in flat}
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _write_synced(path: Path, write) -> None:
+    """write(file object) into `path` atomically, flushed to disk before the rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
+    _write_synced(path, lambda f: f.write(text.encode()))
 
 
 def save(path: Path, tree, meta: dict | None = None) -> None:
     """Write `tree` (and a JSON-able `meta` dict) to `path` (.npz) atomically."""
-    path = Path(path)
     arrays = {k: np.asarray(v) for k, v in _keyed_leaves(tree).items()}
     arrays["__meta__"] = np.frombuffer(json.dumps(meta or {}).encode(), np.uint8)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    _write_synced(Path(path), lambda f: np.savez(f, **arrays))
 
 
 def load(path: Path, template):

@@ -7,12 +7,12 @@ then replaces the target (os.replace), so a reader never sees a half-written vid
 from __future__ import annotations
 
 import importlib.util
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+
+from optdrive.atomic import atomic_path
 
 __all__ = ["VIDEO_EXTENSIONS", "check_video_path", "write_video"]
 
@@ -71,25 +71,14 @@ def write_video(frames: Iterable, path, fps: float = 10) -> Path:
     if not folder.is_dir():
         raise FileNotFoundError(f"path={str(path)!r}: folder {str(folder)!r} does not exist")
     ext = path.suffix.lower()
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.stem}.", suffix=f".tmp{ext}")
-    os.close(fd)
     shape: list = []
-    try:
+    with atomic_path(path, suffix=ext) as tmp:
         if ext == ".gif":
             _write_gif(_checked(frames, shape), tmp, fps)
         else:
             _write_mp4(_checked(frames, shape), tmp, fps)
         if not shape:
             raise ValueError("frames: no frames to write")
-        # mkstemp makes the file 0600; give the video the usual permissions (umask applies)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return path
 
 

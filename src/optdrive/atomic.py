@@ -1,0 +1,33 @@
+"""Atomic file writes: write to a temporary name in the target's folder, then rename.
+
+A reader (or a run that dies mid-write) never sees a half-written file: the target is
+either the old file or the complete new one. Used for videos, checkpoints and run logs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ""):
+    """Yield a temporary path next to `path`; on success it replaces `path`.
+
+    The file gets the usual permissions (0666 less the umask; mkstemp's are 0600). On an
+    exception the temporary file is removed and `path` is left as it was.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{suffix}")
+    os.close(fd)
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
