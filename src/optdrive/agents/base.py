@@ -113,6 +113,29 @@ class Learner:
         raise NotImplementedError
 
     # -- shared ---------------------------------------------------------------------------
+    def delayed_actor_and_targets(self, ls: LearnerState, critic, critic_opt, b, step):
+        """After the critic step (STD3, P-DQN): the actor step on `self.actor_loss` with
+        the updated critic every actor_stride steps (actor_loss NaN otherwise), then the
+        Polyak averaging of critic and actor targets every target_stride steps.
+        Returns (new state, actor loss)."""
+        cfg = self.cfg
+
+        def actor_step(x):
+            actor, opt, _ = x
+            la, ga = jax.value_and_grad(self.actor_loss)(actor, critic, b)
+            return (*adam_step(self.tx_actor, actor, ga, opt), la)
+
+        nan = jnp.full((), jnp.nan)
+        actor, actor_opt, la = every(
+            step, cfg.actor_stride, actor_step, (ls.actor, ls.actor_opt, nan)
+        )
+
+        def target_step(t):
+            return polyak(t[0], critic, cfg.tau), polyak(t[1], actor, cfg.tau)
+
+        c_t, a_t = every(step, cfg.target_stride, target_step, (ls.critic_target, ls.actor_target))
+        return LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt), la
+
     def greedy(self, ls: LearnerState, obs, mask):
         """The greedy master policy (eps = sigma = 0)."""
         return self.act(ls, obs, mask, jax.random.PRNGKey(0), 0.0, 0.0)

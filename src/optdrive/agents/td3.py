@@ -18,9 +18,7 @@ from optdrive.agents.base import (
     Learner,
     LearnerState,
     adam_step,
-    every,
     first_twin,
-    polyak,
     smoothed_target_action,
     truncated_gaussian,
     twin_mse,
@@ -65,7 +63,6 @@ class TD3(Learner):
         return -jnp.mean(q) + self.cfg.smooth_lambda * smooth
 
     def update(self, ls, b, key, step):
-        cfg = self.cfg
         y = self.critic_target(ls, b, key)
 
         def loss(c):
@@ -75,19 +72,5 @@ class TD3(Learner):
         (lq, q_mean), g = jax.value_and_grad(loss, has_aux=True)(ls.critic)
         critic, critic_opt = adam_step(self.tx_critic, ls.critic, g, ls.critic_opt)
 
-        def actor_step(x):
-            actor, opt, _ = x
-            la, ga = jax.value_and_grad(self.actor_loss)(actor, critic, b)
-            return (*adam_step(self.tx_actor, actor, ga, opt), la)
-
-        nan = jnp.full((), jnp.nan)
-        actor, actor_opt, la = every(
-            step, cfg.actor_stride, actor_step, (ls.actor, ls.actor_opt, nan)
-        )
-
-        def target_step(t):
-            return polyak(t[0], critic, cfg.tau), polyak(t[1], actor, cfg.tau)
-
-        c_t, a_t = every(step, cfg.target_stride, target_step, (ls.critic_target, ls.actor_target))
-        new = LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt)
+        new, la = self.delayed_actor_and_targets(ls, critic, critic_opt, b, step)
         return new, {"critic_loss": lq, "q_mean": q_mean, "actor_loss": la}

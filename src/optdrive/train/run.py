@@ -56,6 +56,11 @@ def learner_params(ts: TrainState) -> dict:
     return {"critic": ls.critic, "actor": ls.actor}
 
 
+def _per_seed_rows(head: dict, values: dict, seeds: int) -> list[dict]:
+    """One log row per seed: `head`, the seed index, and each value's entry (R,) for it."""
+    return [head | {"seed": i} | {k: v[i] for k, v in values.items()} for i in range(seeds)]
+
+
 class Run:
     """Callbacks of `Trainer.__call__` that log, evaluate-save and checkpoint to `out`."""
 
@@ -80,12 +85,8 @@ class Run:
         env_steps = n * c.episode_steps
         if kind == "episode":
             self.wall += float(m.pop("wall_s"))
-            rows = [
-                {"episode": n, "seed": i, "env_steps": env_steps, "wall_s": self.wall}
-                | {k: v[i] for k, v in m.items()}
-                for i in range(c.seeds)
-            ]
-            self.episodes.write(rows)
+            head = {"episode": n, "env_steps": env_steps, "wall_s": self.wall}
+            self.episodes.write(_per_seed_rows(head, m, c.seeds))
             self.tb.scalars("train", m, env_steps)
             if self.bar is not None:
                 self.bar.update(1)
@@ -97,12 +98,8 @@ class Run:
             agg = {k: np.asarray(v, np.float64).mean(axis=1) for k, v in m.items()}
             agg["collisions"] = m["collisions"].sum(axis=1)
             agg["return_min"], agg["return_max"] = ret.min(axis=1), ret.max(axis=1)
-            rows = [
-                {"episode": n, "seed": i, "env_steps": env_steps, "train_wall_s": self.wall}
-                | {k: v[i] for k, v in agg.items()}
-                for i in range(c.seeds)
-            ]
-            self.evals.write(rows)
+            head = {"episode": n, "env_steps": env_steps, "train_wall_s": self.wall}
+            self.evals.write(_per_seed_rows(head, agg, c.seeds))
             self.tb.scalars("eval", agg, env_steps)
             checkpoint.save(
                 self.out / "params" / f"ep{n:04d}.npz", learner_params(ts), {"episode": n}
