@@ -78,3 +78,20 @@ def test_train_bad_input_names_the_field(tmp_path, capsys):
         main(["train", "--out", str(tmp_path / "nothing"), "--resume"])
     assert e.value.code == 2 and "no run here" in capsys.readouterr().err
     assert not (tmp_path / "r").exists() and not (tmp_path / "nothing").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--seeds", "2", "--seed-groups", "3"], "seed_groups=3"),
+        (["--address", "auto"], "only --executor ray takes an address"),
+        (["--test-densities", "-1"], "test_densities"),
+        (["--episodes", "0"], "episodes=0"),
+    ],
+)
+def test_reproduce_bad_input_names_the_field_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "sweep"
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "--budget", "tiny", "--out", str(out), *args])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert not out.exists()

@@ -1,4 +1,4 @@
-"""Command line: `optdrive train | evaluate | render | bench {sim,safety,train}`.
+"""Command line: `optdrive reproduce | train | evaluate | render | bench {sim,safety,train}`.
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -11,6 +11,7 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import tyro
 import tyro.conf
@@ -211,6 +212,71 @@ def evaluate(cmd: Evaluate) -> dict:
 BENCHES = ("sim", "safety", "train")
 
 
+@dataclass
+class Reproduce:
+    """The paper's protocol in one command: train the four setups, select each one's best
+    seed, test them and the IDM/MOBIL ego on the overtaking benchmark and across traffic
+    densities, and write report.md / report.html / results.json / figures / GIFs to --out.
+    An interrupted sweep resumes where it stopped when run again with the same flags."""
+
+    budget: Literal["quick", "paper", "tiny"] = "quick"
+    """quick: 3 seeds x 30 episodes of 1000 steps on light traffic (minutes on a laptop);
+    paper: 10 seeds x 300 episodes of 5000 steps, the paper's hyperparameters; tiny: a
+    smoke test of the pipeline (about a minute; it learns nothing)."""
+    out: Path = Path("runs/reproduce")
+    """Output folder (created; holding a sweep, it is resumed)."""
+    executor: Literal["local", "ray", "inline"] = "local"
+    """local: one worker process per core; ray: tasks on a Ray cluster (the 'ray' extra;
+    --out on a file system every node shares); inline: in this process, one at a time."""
+    address: str | None = None
+    """Ray cluster address (e.g. 'auto' or 'ray://host:10001'); default: a local instance."""
+    workers: int = 0
+    """Worker processes (local) or CPUs of the local Ray instance; 0: all cores."""
+    setups: tuple[Literal["continuous", "options", "combined", "hybrid"], ...] | None = None
+    """Setups to train and test (default: all four)."""
+    seeds: int | None = None
+    """Seeds R per setup (default: the budget's)."""
+    seed_groups: int | None = None
+    """Training units per setup, each a group of seeds (default 1: all seeds vmapped)."""
+    episodes: int | None = None
+    """Training episodes per seed (default: the budget's)."""
+    episode_steps: int | None = None
+    """Steps T per training episode (default: the budget's)."""
+    eval_every: int | None = None
+    """Evaluate every this many episodes (default: the budget's)."""
+    test_steps: int | None = None
+    """Steps per test episode at each density (default: the budget's)."""
+    test_episodes: int | None = None
+    """Test episodes per density and on the overtaking benchmark (default 10)."""
+    test_densities: tuple[float, ...] | None = None
+    """Test densities in vehicles / km / lane (default: the budget's)."""
+    compile_cache: str = ""
+    """Folder of JAX's persistent compilation cache shared by the units ('': OUT/.jax_cache;
+    'none': no cache)."""
+    json: bool = False
+    """Print the claims table as one JSON object at the end."""
+
+
+def reproduce(cmd: Reproduce) -> dict:
+    from optdrive.experiments import Overrides, budget_sweep
+    from optdrive.experiments.sweep import reproduce as run
+
+    kw = {f: getattr(cmd, f) for f in Overrides.__dataclass_fields__ if f != "extra"}
+    if cmd.address and cmd.executor != "ray":
+        raise ValueError(f"address={cmd.address!r}: only --executor ray takes an address")
+    sweep = Overrides(**kw).apply(budget_sweep(cmd.budget))
+    echo = (lambda *a: print(*a, file=sys.stderr)) if cmd.json else print
+    cache = None if cmd.compile_cache == "none" else cmd.compile_cache
+    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache)
+    if cmd.json:
+        print(json.dumps({"out": str(cmd.out), "claims": data["claims"]}))
+    else:
+        print(f"wrote {cmd.out / 'report.md'} and {cmd.out / 'report.html'}")
+        for c in data["claims"]:
+            print(f"  [{c['verdict']}] {c['claim']}: {c['measured']}")
+    return data
+
+
 def _bench(argv: list[str]) -> None:
     # imported here, after _use_all_cores: nothing may start the JAX backend before
     from optdrive.bench import SimBench, run_sim_bench
@@ -237,7 +303,7 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {flag}={os.cpu_count() or 1}".strip()
 
 
-COMMANDS = ("train", "evaluate", "render", "bench")
+COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -254,6 +320,8 @@ def main(argv: list[str] | None = None) -> None:
             render(tyro.cli(Render, args=rest, prog="optdrive render"))
         elif cmd == "train":
             train(rest)
+        elif cmd == "reproduce":
+            reproduce(tyro.cli(Reproduce, args=rest, prog="optdrive reproduce"))
         elif cmd == "evaluate":
             evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
         else:

@@ -148,16 +148,17 @@ def test_impossible_params_name_field(field, kwargs):
 
 def test_batched_reset_and_step_vmap():
     keys = jax.random.split(jax.random.PRNGKey(0), 8)
-    obs, state = jax.vmap(ENV.reset, in_axes=(0, None))(keys, P)
+    # jitted: vmap is under test here, not eager execution (test_jit_equals_no_jit)
+    obs, state = jax.jit(jax.vmap(ENV.reset, in_axes=(0, None)))(keys, P)
     assert obs.shape == (8, ENV.obs_size)
-    obs2, state2, r, term, trunc, _ = jax.vmap(ENV.step, in_axes=(0, 0, 0, None))(
+    obs2, state2, r, term, trunc, _ = jax.jit(jax.vmap(ENV.step, in_axes=(0, 0, 0, None)))(
         keys, state, jnp.zeros((8, 2)), P
     )
     assert r.shape == (8,) and np.all(np.isfinite(np.asarray(obs2)))
     # densities vary per environment through traced params
     dens = jnp.linspace(2.0, 10.0, 8)
     params = jax.vmap(lambda d: P.replace(density_min=d, density_max=d))(dens)
-    _, st = jax.vmap(ENV.reset)(keys, params)
+    _, st = jax.jit(jax.vmap(ENV.reset))(keys, params)
     counts = np.asarray(st.valid.sum(-1))
     assert np.all(np.diff(counts) >= 0) and counts[-1] > counts[0]
 

@@ -29,7 +29,10 @@ class TrainConfig:
     seeds: int = 10
     """Seeds R trained side by side (vmapped in one program)."""
     seed: int = 0
-    """Base PRNG seed; seed i of the run uses fold_in(PRNGKey(seed), i)."""
+    """Base PRNG seed; seed i of the run uses fold_in(PRNGKey(seed), first_seed + i)."""
+    first_seed: int = 0
+    """Index of the run's first seed: a sweep splits R seeds into groups (runs) whose seeds
+    are the same as those of one run of all R."""
     episodes: int = 300
     """Training episodes per seed."""
     episode_steps: int = 5000
@@ -65,9 +68,9 @@ class TrainConfig:
         for name in positive + ("eval_episodes", "checkpoint_every", "n_vehicles"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
-        if self.warmup_steps < 0 or self.eval_steps < 0:
-            bad = "warmup_steps" if self.warmup_steps < 0 else "eval_steps"
-            raise ValueError(f"{bad}={getattr(self, bad)}: must be >= 0")
+        for bad in ("warmup_steps", "eval_steps", "first_seed"):
+            if getattr(self, bad) < 0:
+                raise ValueError(f"{bad}={getattr(self, bad)}: must be >= 0")
         b = self.agent.batch_size
         if b > self.warmup_steps:
             raise ValueError(

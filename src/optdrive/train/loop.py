@@ -95,7 +95,8 @@ class Trainer:
 
     # -- state ----------------------------------------------------------------------------
     def _init(self, key) -> TrainState:
-        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(self.config.seeds))
+        idx = self.config.first_seed + jnp.arange(self.config.seeds)
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(idx)
 
         def one(k):
             k_learner, k_run = jax.random.split(k)
@@ -106,7 +107,7 @@ class Trainer:
         return TrainState(jax.vmap(one)(keys), zero, zero, zero)
 
     def init(self, key) -> TrainState:
-        """Fresh state of all R seeds; seed i starts from fold_in(key, i)."""
+        """Fresh state of all R seeds; seed i starts from fold_in(key, first_seed + i)."""
         return _unalias(jax.jit(self._init)(key))
 
     def state_shape(self, key) -> TrainState:

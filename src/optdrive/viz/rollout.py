@@ -204,8 +204,8 @@ def episode_metrics(env, states, rewards, infos=None) -> dict[str, float]:
 
 def _option_text(infos, i) -> str | None:
     """'options: vel_up / lane_left (ended: target_reached)' for step i, if options ran."""
-    if infos is None or "active_options" not in infos:
-        return None
+    if infos is None or "active_options" not in infos or "termination_reason" not in infos:
+        return None  # no options (the continuous interface)
     from optdrive.options.core import OPTION_NAMES, REASON_NAMES
 
     lon, lat = (int(x) for x in np.asarray(infos["active_options"])[i])

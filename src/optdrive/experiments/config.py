@@ -1,0 +1,215 @@
+"""The reproduction sweep: budgets, the concrete sweep spec and its units.
+
+A sweep trains every setup with R seeds (split into seed groups: one training unit each),
+selects each setup's best seed (paper §5), then tests the selected policies and the
+IDM/MOBIL ego (one test unit each). `Sweep` is frozen and serialised to `sweep.json` in
+the output folder: a resumed sweep must match it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from optdrive.agents.base import SETUPS
+from optdrive.agents.config import AgentConfig
+from optdrive.train.config import TrainConfig
+
+IDM = "idm"
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Everything that fixes a reproduction's results (executors and paths excluded)."""
+
+    budget: str
+    setups: tuple[str, ...]
+    train: TrainConfig
+    """Training protocol of every setup (its `setup` field is replaced per setup)."""
+    seed_groups: int = 1
+    """Training units per setup; group g trains seeds [g R / G, (g + 1) R / G)."""
+    test_densities: tuple[float, ...] = (1.0, 3.0, 5.0, 8.0, 12.0, 16.0)
+    """Traffic densities of the tests (vehicles / km / lane); training draws 3 to 8."""
+    test_episodes: int = 10
+    """Episodes E per density and on the overtaking benchmark."""
+    test_steps: int = 5000
+    """Steps per test episode at each density."""
+    overtaking_steps: int = 400
+    """Steps of the overtaking benchmark (0.1 s each)."""
+    test_seed: int = 1
+    """PRNG seed of the test episodes (the same episodes for every policy)."""
+    gif_every: int = 2
+    """The overtaking GIFs show every k-th step."""
+
+    def __post_init__(self):
+        if not self.setups:
+            raise ValueError("setups: at least one setup")
+        for s in self.setups:
+            if s not in SETUPS:
+                raise ValueError(f"setups: {s!r} is not one of {SETUPS}")
+        if len(set(self.setups)) != len(self.setups):
+            raise ValueError(f"setups: {list(self.setups)} repeats a setup")
+        if not 1 <= self.seed_groups <= self.train.seeds:
+            raise ValueError(
+                f"seed_groups={self.seed_groups}: must be in [1, seeds={self.train.seeds}]"
+            )
+        if not self.test_densities or min(self.test_densities) < 0:
+            raise ValueError(f"test_densities={self.test_densities}: need densities >= 0")
+        for name in ("test_episodes", "test_steps", "overtaking_steps", "gif_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
+
+    # -- units ----------------------------------------------------------------------------
+    def group_seeds(self, g: int) -> range:
+        r, n = self.train.seeds, self.seed_groups
+        return range(g * r // n, (g + 1) * r // n)
+
+    def train_config(self, setup: str, g: int) -> TrainConfig:
+        seeds = self.group_seeds(g)
+        return self.train.replace(setup=setup, seeds=len(seeds), first_seed=seeds.start)
+
+    def units(self) -> list[Unit]:
+        out = [Unit("train", s, g) for s in self.setups for g in range(self.seed_groups)]
+        return out + [Unit("test", s) for s in (*self.setups, IDM)]
+
+    # -- serialisation --------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["train"] = self.train.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Sweep:
+        d = dict(d)
+        d["train"] = TrainConfig.from_dict(d["train"])
+        d["setups"] = tuple(d["setups"])
+        d["test_densities"] = tuple(float(x) for x in d["test_densities"])
+        return cls(**d)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One piece of work: train seed group `group` of `setup`, or test `setup` (or idm)."""
+
+    kind: str  # "train" | "test"
+    setup: str
+    group: int = 0
+
+    @property
+    def name(self) -> str:
+        return f"train-{self.setup}-g{self.group}" if self.kind == "train" else f"test-{self.setup}"
+
+
+# the quick budget: light traffic and the short-horizon hyperparameters of
+# tests/train/test_learning.py (the paper's gamma 0.99 / tau 1e-3 need ~1e5 steps to move)
+QUICK_AGENT = AgentConfig(
+    gamma=0.95,
+    tau=0.05,
+    lr_critic=1e-3,
+    lr_actor=1e-3,
+    explore_decay_steps=10_000,
+    eps_start=0.5,
+    sigma_start=0.3,
+)
+
+
+def _quick() -> Sweep:
+    train = TrainConfig(
+        seeds=3,
+        episodes=30,
+        episode_steps=1000,
+        warmup_steps=1000,
+        buffer_size=30_000,
+        eval_every=5,
+        eval_episodes=8,
+        eval_steps=500,
+        checkpoint_every=5,
+        n_vehicles=20,
+        density_min=2.0,
+        density_max=3.0,
+        agent=QUICK_AGENT,
+    )
+    return Sweep(
+        budget="quick",
+        setups=SETUPS,
+        train=train,
+        test_densities=(1.0, 2.0, 3.0, 5.0, 8.0),
+        test_episodes=10,
+        test_steps=600,
+    )
+
+
+def _paper() -> Sweep:
+    return Sweep(budget="paper", setups=SETUPS, train=TrainConfig(), test_steps=5000)
+
+
+def _tiny() -> Sweep:
+    """A smoke test of the whole pipeline (about a minute; it learns nothing)."""
+    train = TrainConfig(
+        seeds=2,
+        episodes=3,
+        episode_steps=40,
+        warmup_steps=40,
+        buffer_size=400,
+        eval_every=1,
+        eval_episodes=2,
+        eval_steps=20,
+        checkpoint_every=1,
+        n_vehicles=20,
+        density_min=2.0,
+        density_max=3.0,
+        agent=AgentConfig(batch_size=16),
+    )
+    return Sweep(
+        budget="tiny",
+        setups=SETUPS,
+        train=train,
+        test_densities=(1.0, 5.0),
+        test_episodes=2,
+        test_steps=30,
+        overtaking_steps=30,
+        gif_every=5,
+    )
+
+
+BUDGETS = {"tiny": _tiny, "quick": _quick, "paper": _paper}
+
+
+def budget_sweep(name: str) -> Sweep:
+    if name not in BUDGETS:
+        raise ValueError(f"budget={name!r}: must be one of {sorted(BUDGETS)}")
+    return BUDGETS[name]()
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """Fields of a budget to change (None: the budget's value)."""
+
+    setups: tuple[str, ...] | None = None
+    seeds: int | None = None
+    seed_groups: int | None = None
+    episodes: int | None = None
+    episode_steps: int | None = None
+    eval_every: int | None = None
+    test_steps: int | None = None
+    test_episodes: int | None = None
+    test_densities: tuple[float, ...] | None = None
+    extra: dict = field(default_factory=dict)
+
+    def apply(self, sweep: Sweep) -> Sweep:
+        train_kw = {
+            k: getattr(self, k)
+            for k in ("seeds", "episodes", "episode_steps", "eval_every")
+            if getattr(self, k) is not None
+        }
+        train = sweep.train.replace(**train_kw) if train_kw else sweep.train
+        kw = {
+            k: getattr(self, k)
+            for k in ("setups", "seed_groups", "test_steps", "test_episodes", "test_densities")
+            if getattr(self, k) is not None
+        }
+        return dataclasses.replace(sweep, train=train, **kw, **self.extra)

@@ -1,0 +1,134 @@
+"""Where a sweep's units run: worker processes on this machine, or a Ray cluster.
+
+Both run the same function (`units.run_unit`) on the same arguments in fresh worker
+processes, each with single-threaded XLA, so a unit's result does not depend on the
+executor. The interface is three calls: submit(unit) -> handle, wait(handles) ->
+(done, pending), result(handle).
+
+  local  one worker process per core (default: every core of this machine), each
+         pinned to its own core
+  ray    one Ray task per unit (1 CPU each) on the cluster at `address`, or on a local
+         Ray instance started for the sweep; the output folder must be reachable by
+         every node under the same path (a shared file system)
+  inline the units one after the other in this process (tests, debugging)
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+
+# one XLA thread per worker: a unit is the same computation wherever it runs
+WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
+EXECUTORS = ("local", "ray", "inline")
+
+
+def _init_worker(cores) -> None:
+    os.environ.update(WORKER_ENV)
+    core = cores.get()
+    if core is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {core})
+
+
+class LocalExecutor:
+    def __init__(self, workers: int = 0):
+        avail = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        n = workers or len(avail) or os.cpu_count() or 1
+        ctx = mp.get_context("spawn")  # JAX is not fork-safe
+        cores = ctx.Queue()
+        for i in range(n):
+            cores.put(avail[i % len(avail)] if avail else None)
+        self.workers = n
+        self.pool = cf.ProcessPoolExecutor(
+            n, mp_context=ctx, initializer=_init_worker, initargs=(cores,)
+        )
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+    def wait(self, handles):
+        done, pending = cf.wait(handles, return_when=cf.FIRST_COMPLETED)
+        return list(done), list(pending)
+
+    def result(self, handle):
+        return handle.result()
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class RayExecutor:
+    def __init__(self, address: str | None = None, workers: int = 0):
+        try:
+            import ray
+        except ImportError:
+            raise ValueError(
+                "executor='ray' needs the ray extra: pip install 'optdrive[ray]'"
+            ) from None
+        self.ray = ray
+        kw = {"address": address} if address else {"num_cpus": workers or os.cpu_count() or 1}
+        self.started = not ray.is_initialized()
+        if self.started:
+            ray.init(
+                **kw,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": WORKER_ENV},
+            )
+        self._remote = {}
+
+    def submit(self, fn, *args):
+        remote = self._remote.get(fn)
+        if remote is None:
+            remote = self._remote[fn] = self.ray.remote(num_cpus=1, max_retries=0)(fn)
+        return remote.remote(*args)
+
+    def wait(self, handles):
+        done, pending = self.ray.wait(list(handles), num_returns=1)
+        return done, pending
+
+    def result(self, handle):
+        return self.ray.get(handle)
+
+    def close(self):
+        if self.started:
+            self.ray.shutdown()
+
+
+class _Done:
+    def __init__(self, value=None, error=None):
+        self.value, self.error = value, error
+
+
+class InlineExecutor:
+    """Runs each unit at submit, in this process."""
+
+    def submit(self, fn, *args):
+        try:
+            return _Done(fn(*args))
+        except Exception as e:  # re-raised by result(), like a worker's error
+            return _Done(error=e)
+
+    def wait(self, handles):
+        return list(handles), []
+
+    def result(self, handle):
+        if handle.error is not None:
+            raise handle.error
+        return handle.value
+
+    def close(self):
+        pass
+
+
+def make_executor(name: str, address: str | None = None, workers: int = 0):
+    if name not in EXECUTORS:
+        raise ValueError(f"executor={name!r}: must be one of {EXECUTORS}")
+    if name == "local":
+        return LocalExecutor(workers)
+    if name == "ray":
+        return RayExecutor(address, workers)
+    if address:
+        raise ValueError(f"address={address!r}: only the ray executor takes an address")
+    return InlineExecutor()

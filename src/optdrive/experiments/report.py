@@ -1,0 +1,410 @@
+"""The reproduction's report: results.json (every number), PNG figures, report.md and
+report.html (the same blocks), from the finished units of a sweep folder.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from optdrive.experiments import metrics as M
+from optdrive.experiments.claims import claims
+from optdrive.experiments.config import IDM, Sweep
+from optdrive.experiments.units import load_traces, run_dir
+from optdrive.options.core import OPTION_NAMES
+from optdrive.sim.config import SimConfig
+from optdrive.train.logs import read_csv
+
+DENSITY_METRICS = {
+    "reward_mean": "reward per step",
+    "speed_mean": "mean speed (m/s)",
+    "following_distance": "following distance (m)",
+    "right_lane_share": "right-lane share",
+    "centre_offset": "lane-centre offset (m)",
+    "lane_change_time": "lane-change time (s)",
+    "collisions": "collisions per episode",
+}
+
+
+def _finite(x):
+    """JSON-safe: NaN / inf become None."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+# -- training ------------------------------------------------------------------------------
+def training_data(out: Path, sw: Sweep, setup: str, results: dict) -> dict:
+    """Evaluation curves (R, K), collisions, per-seed final scores, wall-clock of a setup."""
+    evals, episodes, walls = [], [], []
+    for g in range(sw.seed_groups):
+        d = run_dir(out, setup, g)
+        evals.append(read_csv(d / "eval.csv"))
+        episodes.append(read_csv(d / "episodes.csv"))
+        walls.append(results[f"train-{setup}-g{g}"]["summary"]["train_wall_s"])
+    eps = sorted({int(r["episode"]) for r in evals[0]})
+    curve = []  # (R, K) reward_mean per global seed
+    wall_at = np.zeros(len(eps))
+    for g, rows in enumerate(evals):
+        by = {(int(r["seed"]), int(r["episode"])): r for r in rows}
+        for s in range(len(sw.group_seeds(g))):
+            curve.append([by[(s, e)]["reward_mean"] for e in eps])
+        wall_at += np.array([by[(0, e)]["train_wall_s"] for e in eps]) / sw.seed_groups
+    curve = np.asarray(curve, np.float64)
+    start = int(np.ceil(2 / 3 * sw.train.episodes - 1e-9))
+    late = np.array([e >= start for e in eps])
+    return {
+        "episodes": eps,
+        "env_steps": [e * sw.train.episode_steps for e in eps],
+        "train_wall_s_at": wall_at.tolist(),
+        "reward_mean": curve.tolist(),
+        "final_scores": curve[:, late].mean(axis=1).tolist(),
+        "train_collisions": int(sum(r["collisions"] for rows in episodes for r in rows)),
+        "eval_collisions": int(sum(r["collisions"] for rows in evals for r in rows)),
+        "train_wall_s": float(sum(walls)),
+        "seed_steps": sw.train.seeds * sw.train.episodes * sw.train.episode_steps,
+    }
+
+
+def _curve_band(t: dict, x_key: str) -> dict:
+    sm = M.ema(np.asarray(t["reward_mean"]), 0.1)
+    return {
+        x_key: t[x_key],
+        "mean": sm.mean(0).tolist(),
+        "min": sm.min(0).tolist(),
+        "max": sm.max(0).tolist(),
+    }
+
+
+# -- tests ---------------------------------------------------------------------------------
+def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
+    sim = SimConfig(road=sw.train.road, n_vehicles=sw.train.n_vehicles)
+    from optdrive.sim.road import make_road
+
+    road = make_road(sim)
+    lw, nl, dt, dmax = road.lane_width, road.n_lanes, sim.dt, sim.d_max
+    tr = load_traces(out / result["traces"])
+    dens, over = tr["density"], tr["overtaking"]
+    per = M.episode_metrics(dens, lw, nl, dmax)  # (D, E)
+    density = {"densities": list(sw.test_densities)}
+    for k in M.EPISODE_METRICS:
+        density[k] = {
+            s: [M.summary(per[k][i])[s] for i in range(len(sw.test_densities))]
+            for s in ("mean", "min", "max")
+        }
+    lct = []
+    for i in range(len(sw.test_densities)):
+        one = {k: v[i] for k, v in dens.items()}
+        lct.append(M.summary(M.lane_change_stats(one, dt, lw, nl)["times"]))
+    density["lane_change_time"] = {s: [x[s] for x in lct] for s in ("mean", "min", "max")}
+    lc_d, lc_o = M.lane_change_stats(dens, dt, lw, nl), M.lane_change_stats(over, dt, lw, nl)
+    times, shoots = lc_d["times"] + lc_o["times"], lc_d["overshoots"] + lc_o["overshoots"]
+    alive = over["alive"][0].astype(bool)
+    return {
+        "density": density,
+        "lane_changes": {
+            "count": len(times),
+            "time": M.summary(times),
+            "overshoot": M.summary(shoots),
+        },
+        "option_activity": M.option_activity(dens),
+        "speed_change_share": M.speed_change_during_lane_change(dens),
+        "test_collisions": int(
+            np.asarray(dens["collision"]).sum() + np.asarray(over["collision"]).sum()
+        ),
+        "overtaking": {
+            "t": (np.flatnonzero(alive) * dt + dt).tolist(),
+            "d": over["d"][0][alive].tolist(),
+            "v": over["v"][0][alive].tolist(),
+            "metrics": {k: M.summary(v) for k, v in M.episode_metrics(over, lw, nl, dmax).items()},
+        },
+    }
+
+
+# -- the report ----------------------------------------------------------------------------
+def machine() -> dict:
+    import os
+
+    import jax
+
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+    }
+
+
+def collect(out: Path, sw: Sweep, results: dict) -> dict:
+    training, tests = {}, {}
+    for s in sw.setups:
+        t = training_data(out, sw, s, results)
+        r = results[f"test-{s}"]
+        t |= {k: r[k] for k in ("selected", "learned_score", "random_score")}
+        training[s] = t
+    for name in (*sw.setups, IDM):
+        r = results[f"test-{name}"]
+        tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
+    data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
+    data["claims"] = claims(data)
+    return data
+
+
+def figures(out: Path, data: dict) -> dict:
+    """Draw every figure into out/figures; returns {figure: (file, drawn data)}."""
+    from optdrive.viz import plots
+
+    fig = out / "figures"
+    tr, te = data["training"], data["tests"]
+    made = {}
+
+    def add(name, drawn):
+        made[name] = {"file": f"figures/{name}.png", "data": drawn}
+
+    add(
+        "training_steps",
+        plots.training_curves(
+            {s: _curve_band(t, "env_steps") for s, t in tr.items()},
+            fig / "training_steps.png",
+            "env_steps",
+            "environment steps per seed",
+        ),
+    )
+    add(
+        "training_wall",
+        plots.training_curves(
+            {s: _curve_band(t, "train_wall_s_at") for s, t in tr.items()},
+            fig / "training_wall.png",
+            "train_wall_s_at",
+            "training wall-clock (s)",
+        ),
+    )
+    add(
+        "overtaking",
+        plots.overtaking({p: t["overtaking"] for p, t in te.items()}, fig / "overtaking.png"),
+    )
+    add(
+        "density",
+        plots.against_density(
+            {p: t["density"] for p, t in te.items()}, DENSITY_METRICS, fig / "density.png"
+        ),
+    )
+    act = {p: t["option_activity"] for p, t in te.items() if t["option_activity"]}
+    if act:
+        add(
+            "option_activity",
+            plots.bars(
+                act,
+                fig / "option_activity.png",
+                "share of steps active",
+                groups={o: o for o in OPTION_NAMES},
+            ),
+        )
+    add(
+        "training_time",
+        plots.bars(
+            {s: t["train_wall_s"] for s, t in tr.items()},
+            fig / "training_time.png",
+            "training wall-clock (s)",
+        ),
+    )
+    return made
+
+
+def _fmt(x) -> str:
+    """A table cell: 3 decimals below 1, 2 below 100, none above; n/a for a missing value."""
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "n/a"
+    if isinstance(x, float):
+        return f"{x:.0f}" if abs(x) >= 100 else f"{x:.2f}" if abs(x) >= 1 else f"{x:.3f}"
+    return str(x)
+
+
+def _intro(data: dict) -> str:
+    sw, m = data["sweep"], data["machine"]
+    t = sw["train"]
+    return (
+        f"{len(data['training'])} setups x {t['seeds']} seeds x {t['episodes']} episodes of "
+        f"{t['episode_steps']} steps; tests: {sw['test_episodes']} episodes of "
+        f"{sw['test_steps']} steps at densities {sw['test_densities']} (vehicles / km / lane) "
+        f"and the overtaking benchmark. Machine: {m['processor']}, {m['cpus']} CPUs, "
+        f"JAX {m['jax']} ({m['backend']}); executor {data['executor']}; units ran for "
+        f"{data['sweep_wall_s']:.0f} s (first start to last end), the training's compilation "
+        "included."
+    )
+
+
+def _training_rows(tr: dict) -> list:
+    rows = []
+    for s, x in tr.items():
+        fs = x["final_scores"]
+        rows.append(
+            [
+                s,
+                f"{x['selected']['seed']} @ {x['selected']['episode']}",
+                _fmt(x["selected"]["reward_mean"]),
+                _fmt(x["learned_score"]),
+                _fmt(x["random_score"]),
+                f"{_fmt(float(np.mean(fs)))} ({_fmt(min(fs))}..{_fmt(max(fs))})",
+                f"{x['train_collisions']} / {x['eval_collisions']}",
+                _fmt(x["train_wall_s"]),
+            ]
+        )
+    return rows
+
+
+def _test_rows(te: dict) -> list:
+    rows = []
+    for p, x in te.items():
+        lc = x["lane_changes"]
+        rows.append(
+            [
+                p,
+                lc["count"],
+                f"{_fmt(lc['time']['mean'])} / {_fmt(lc['time']['std'])}",
+                _fmt(lc["overshoot"]["max"]),
+                _fmt(x["speed_change_share"]),
+                x["test_collisions"],
+            ]
+        )
+    return rows
+
+
+TRAINING_HEAD = [
+    "setup",
+    "selected seed @ episode",
+    "selection reward",
+    "learned (greedy)",
+    "random master",
+    "score after 2/3: mean (min..max over seeds)",
+    "collisions train / eval",
+    "wall-clock (s)",
+]
+TEST_HEAD = [
+    "policy",
+    "lane changes",
+    "lane-change time (s): mean / std",
+    "largest overshoot (m)",
+    "speed change during lane changes",
+    "test collisions",
+]
+
+
+def blocks(data: dict) -> list:
+    """The report as blocks: ('h', level, text), ('p', text), ('table', head, rows) or
+    ('img', file, alt); markdown and HTML are rendered from the same blocks."""
+    tr, te = data["training"], data["tests"]
+    claim_rows = [[c["claim"], c["measured"], c["verdict"]] for c in data["claims"]]
+    gifs = " ".join(f"![{p}]({x['gif']})" for p, x in te.items())
+    b = [
+        ("h", 1, f"optdrive reproduction ({data['budget']} budget)"),
+        ("p", _intro(data)),
+        ("h", 2, "Claims of the paper"),
+        ("table", ["claim", "measured", "verdict"], claim_rows),
+        ("h", 2, "Training"),
+        ("table", TRAINING_HEAD, _training_rows(tr)),
+        ("img", "figures/training_steps.png", "evaluation reward against environment steps"),
+        ("img", "figures/training_wall.png", "evaluation reward against wall-clock"),
+        ("img", "figures/training_time.png", "training time per setup"),
+        ("h", 2, "Overtaking benchmark"),
+        ("img", "figures/overtaking.png", "lateral position and speed while overtaking"),
+        ("p", gifs),
+        ("h", 2, "Tests across traffic densities"),
+        ("img", "figures/density.png", "test metrics against density"),
+        ("table", TEST_HEAD, _test_rows(te)),
+    ]
+    if "option_activity" in data["figures"]:
+        b.append(("img", "figures/option_activity.png", "option activity of the selected policies"))
+    b.append(("p", "Every number here is in results.json, with the data each figure drew."))
+    return b
+
+
+def to_markdown(bl: list) -> str:
+    out = []
+    for x in bl:
+        if x[0] == "h":
+            out.append("#" * x[1] + " " + x[2])
+        elif x[0] == "p":
+            out.append(x[1])
+        elif x[0] == "img":
+            out.append(f"![{x[2]}]({x[1]})")
+        else:
+            head, rows = x[1], x[2]
+            out.append("| " + " | ".join(head) + " |")
+            out.append("|" + "---|" * len(head))
+            out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+        out.append("")
+    return "\n".join(out)
+
+
+STYLE = (
+    "body{font-family:sans-serif;max-width:1000px;margin:auto}"
+    "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 6px}"
+    "img{max-width:100%}"
+)
+
+
+def to_html(bl: list) -> str:
+    import re
+
+    e = html.escape
+    body = []
+    for x in bl:
+        if x[0] == "h":
+            body.append(f"<h{x[1]}>{e(x[2])}</h{x[1]}>")
+        elif x[0] == "p":
+            text = re.sub(
+                r"!\[([^\]]*)\]\(([^)]+)\)",
+                lambda m: f'<img src="{e(m[2])}" alt="{e(m[1])}" width="320">',
+                e(x[1]),
+            )
+            body.append(f"<p>{text}</p>")
+        elif x[0] == "img":
+            img = f'<img src="{e(x[1])}" alt="{e(x[2])}">'
+            body.append(f"<figure>{img}<figcaption>{e(x[2])}</figcaption></figure>")
+        else:
+            rows = "".join(
+                "<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in r) + "</tr>" for r in x[2]
+            )
+            head = "".join(f"<th>{e(h)}</th>" for h in x[1])
+            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+    head = f"<meta charset='utf-8'><title>optdrive report</title><style>{STYLE}</style>"
+    return f"<!doctype html><html><head>{head}</head><body>{''.join(body)}</body></html>\n"
+
+
+def sweep_span(out: Path) -> float:
+    """Seconds from the first unit's start to the last unit's end (over all invocations)."""
+    events = [json.loads(x) for x in (out / "units" / "log.jsonl").read_text().splitlines()]
+    starts = [e["time"] for e in events if e["event"] == "start"]
+    ends = [e["time"] for e in events if e["event"] == "end"]
+    return max(ends) - min(starts) if starts and ends else 0.0
+
+
+def write_report(
+    out: Path, sw: Sweep, results: dict, invocation_wall_s: float, executor: str
+) -> dict:
+    from optdrive.train.checkpoint import atomic_write_text
+
+    data = collect(out, sw, results)
+    data |= {"machine": machine(), "executor": executor, "invocation_wall_s": invocation_wall_s}
+    data["sweep_wall_s"] = sweep_span(out)
+    data["units"] = {k: {"unit_wall_s": v["unit_wall_s"]} for k, v in results.items()}
+    data["figures"] = figures(out, data)
+    data = _finite(data)
+    bl = blocks(data)
+    atomic_write_text(out / "results.json", json.dumps(data, indent=1))
+    atomic_write_text(out / "report.md", to_markdown(bl))
+    atomic_write_text(out / "report.html", to_html(bl))
+    return data

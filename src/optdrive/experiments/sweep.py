@@ -1,0 +1,116 @@
+"""`reproduce`: run a sweep's units on an executor, skipping finished ones, then report.
+
+Training units of all setups start at once (as many at a time as the executor has
+workers); a setup's test unit starts when all its seed groups are trained; the IDM/MOBIL
+test needs nothing. Every unit start and end is appended to units/log.jsonl.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from optdrive.experiments.config import IDM, Sweep
+from optdrive.experiments.executors import make_executor
+from optdrive.experiments.units import UNIT_DIR, finished, run_unit
+
+
+def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k} (sweep: {va!r}, given: {vb!r})")
+    return out
+
+
+def check_sweep_file(out: Path, sweep: Sweep) -> None:
+    """Write out/sweep.json, or check that the sweep there is this one (resume)."""
+    from optdrive.train.checkpoint import atomic_write_text
+
+    path = out / "sweep.json"
+    given = json.loads(sweep.to_json())
+    if path.exists():
+        try:
+            have = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: unreadable ({e})") from None
+        diff = _diff(have, given)
+        if diff:
+            raise ValueError(f"{out}: holds another sweep; it differs in " + "; ".join(diff))
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, sweep.to_json())
+
+
+def _log(out: Path, event: dict) -> None:
+    path = out / UNIT_DIR / "log.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        f.write(json.dumps(event) + "\n")
+
+
+def run_units(
+    sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
+    workers: int = 0, echo=print, compile_cache: str | None = "",
+) -> dict:  # fmt: skip
+    """Run every unfinished unit of `sweep` into `out`; returns {unit name: result}.
+
+    compile_cache: folder of JAX's persistent compilation cache shared by the units
+    ("": out/.jax_cache; None: no cache)."""
+    out = Path(out)
+    if compile_cache == "":
+        compile_cache = str(out.resolve() / ".jax_cache")
+    check_sweep_file(out, sweep)
+    units = sweep.units()
+    results = {u.name: finished(out, u) for u in units}
+    todo = [u for u in units if results[u.name] is None]
+    echo(f"{out}: {len(units) - len(todo)} of {len(units)} units done, {len(todo)} to run")
+    if not todo:
+        return results
+    pid = os.getpid()
+
+    def ready(u) -> bool:
+        if u.kind == "train" or u.setup == IDM:
+            return True
+        return all(
+            results[v.name] is not None for v in units if v.kind == "train" and v.setup == u.setup
+        )
+
+    ex = make_executor(executor, address, workers)
+    running, spec = {}, sweep.to_dict()
+    try:
+        while todo or running:
+            for u in [u for u in todo if ready(u)]:
+                todo.remove(u)
+                _log(out, {"event": "start", "unit": u.name, "pid": pid, "time": time.time()})
+                running[ex.submit(run_unit, str(out), spec, u, compile_cache)] = u
+            if not running:
+                raise RuntimeError(f"units {[u.name for u in todo]} can never start")
+            done, _ = ex.wait(list(running))
+            for h in done:
+                u = running.pop(h)
+                results[u.name] = ex.result(h)
+                _log(out, {"event": "end", "unit": u.name, "pid": pid, "time": time.time()})
+                echo(f"  done {u.name} ({results[u.name]['unit_wall_s']:.0f} s)")
+    finally:
+        ex.close()
+    return results
+
+
+def reproduce(
+    sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
+    workers: int = 0, echo=print, compile_cache: str | None = "",
+) -> dict:  # fmt: skip
+    """Run the sweep (resuming a partial one in `out`) and write its report; returns
+    the report's results dict (also out/results.json)."""
+    from optdrive.experiments.report import write_report
+
+    t0 = time.perf_counter()
+    results = run_units(sweep, out, executor, address, workers, echo, compile_cache)
+    wall = time.perf_counter() - t0
+    return write_report(Path(out), sweep, results, invocation_wall_s=wall, executor=executor)

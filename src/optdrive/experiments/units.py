@@ -1,0 +1,202 @@
+"""The sweep's units of work, as plain functions an executor runs in any process.
+
+  train-<setup>-g<k>   trains seed group k of a setup into  train/<setup>-g<k>/  (a run
+                       directory: resumable on its own from its checkpoint)
+  test-<setup>         selects the setup's best seed over all its groups (paper §5) and
+                       drives it on the overtaking benchmark and at every test density;
+                       its own random master is scored on the training traffic beside it
+  test-idm             the same tests for the IDM/MOBIL ego
+A test writes  tests/<name>.npz  (traces, see drive.py) and  gifs/<name>.gif. A finished
+unit writes  units/<unit>.json  last (atomically): a resumed sweep skips those units.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from optdrive.experiments.config import IDM, Sweep, Unit
+
+UNIT_DIR, TRAIN_DIR, TEST_DIR, GIF_DIR = "units", "train", "tests", "gifs"
+
+
+def marker(out: Path, unit: Unit) -> Path:
+    return Path(out) / UNIT_DIR / f"{unit.name}.json"
+
+
+def finished(out: Path, unit: Unit) -> dict | None:
+    """The result a finished unit left, or None."""
+    path = marker(out, unit)
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(
+            f"{path}: unreadable unit result ({e}); delete it to redo the unit"
+        ) from None
+
+
+def run_dir(out: Path, setup: str, g: int) -> Path:
+    return Path(out) / TRAIN_DIR / f"{setup}-g{g}"
+
+
+def use_compile_cache(path: str | None) -> None:
+    """Keep compiled XLA programs in `path` (shared by all workers and later runs)."""
+    if path:
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", str(path))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None) -> dict:
+    """Run `unit` of the sweep (given as its dict) into the folder `out`; returns its result.
+
+    compile_cache: a folder for JAX's persistent compilation cache (None: none)."""
+    from optdrive.train.checkpoint import atomic_write_text
+
+    use_compile_cache(compile_cache)
+    out, sw = Path(out), Sweep.from_dict(sweep)
+    t0 = time.perf_counter()
+    if unit.kind == "train":
+        result = _train(out, sw, unit)
+    elif unit.setup == IDM:
+        result = _test_idm(out, sw)
+    else:
+        result = _test_learned(out, sw, unit.setup)
+    result = {"unit": unit.name, **result, "unit_wall_s": time.perf_counter() - t0}
+    path = marker(out, unit)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(result, indent=2))
+    return result
+
+
+def _train(out: Path, sw: Sweep, unit: Unit) -> dict:
+    from optdrive.train.run import train_run
+
+    cfg = sw.train_config(unit.setup, unit.group)
+    d = run_dir(out, unit.setup, unit.group)
+    summary = train_run(cfg, d, resume=(d / "config.json").exists(), progress=False)
+    return {"run": str(d.relative_to(out)), "summary": summary}
+
+
+# -- tests ----------------------------------------------------------------------------------
+def select(out: Path, sw: Sweep, setup: str) -> dict:
+    """The paper's selection over every seed group of `setup`: seed (global), episode, value."""
+    from optdrive.train.logs import read_csv
+    from optdrive.train.policy import select_best
+
+    rows = []
+    for g in range(sw.seed_groups):
+        first = sw.group_seeds(g).start
+        for r in read_csv(run_dir(out, setup, g) / "eval.csv"):
+            rows.append(r | {"seed": first + int(r["seed"]), "group": g})
+    seed, episode, value = select_best(rows, sw.train.episodes)
+    g = next(g for g in range(sw.seed_groups) if seed in sw.group_seeds(g))
+    return {"seed": seed, "group": g, "episode": episode, "reward_mean": value}
+
+
+def _save_traces(path: Path, traces: dict) -> None:
+    import numpy as np
+
+    from optdrive.atomic import atomic_path
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    flat = {f"{part}/{k}": v for part, tr in traces.items() for k, v in tr.items()}
+    with atomic_path(path, ".npz") as tmp:
+        np.savez(tmp, **flat)
+
+
+def load_traces(path: Path) -> dict:
+    """{'overtaking': {field: (E, T)}, 'density': {field: (D, E, T)}} of a test unit."""
+    import numpy as np
+
+    out: dict = {}
+    with np.load(path) as z:
+        for k in z.files:
+            part, field = k.split("/", 1)
+            out.setdefault(part, {})[field] = z[k]
+    return out
+
+
+def _run_tests(out: Path, sw: Sweep, name: str, mode: str, make_act, params) -> dict:
+    """Overtaking and density traces plus the overtaking GIF of one driver."""
+    import jax
+
+    from optdrive.experiments import drive
+    from optdrive.sim.config import SimConfig
+    from optdrive.viz.rollout import render_rollout, rollout_master
+
+    c = sw.train
+    key = jax.random.PRNGKey(sw.test_seed)
+    k_over, k_dens = jax.random.split(key)
+    over = drive.scenario_env(
+        SimConfig(n_vehicles=c.n_vehicles, road=c.road, scenario="overtaking"), params, mode
+    )
+    dens = drive.scenario_env(
+        drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params, mode
+    )
+    traces = {
+        "overtaking": drive.trace_scenario(
+            over, make_act(over), sw.overtaking_steps, sw.test_episodes, k_over
+        ),
+        "density": drive.trace_densities(
+            dens, make_act(dens), sw.test_densities, sw.test_steps, sw.test_episodes, k_dens
+        ),
+    }
+    _save_traces(out / TEST_DIR / f"{name}.npz", traces)
+    act = make_act(over)
+    states, rewards, infos = rollout_master(
+        over, lambda k, hs, obs: act(k, hs, obs, params), sw.overtaking_steps, k_over, params
+    )
+    gif = out / GIF_DIR / f"{name}.gif"
+    gif.parent.mkdir(parents=True, exist_ok=True)
+    render_rollout(over.env, states, rewards, params, gif, every=sw.gif_every, infos=infos)
+    return {
+        "traces": str((out / TEST_DIR / f"{name}.npz").relative_to(out)),
+        "gif": str(gif.relative_to(out)),
+    }
+
+
+def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
+    import jax
+    import numpy as np
+
+    from optdrive.experiments import drive
+    from optdrive.train.policy import evaluate_policy, load_policy
+
+    sel = select(out, sw, setup)
+    cfg, trainer, ls, _ = load_policy(run_dir(out, setup, sel["group"]), str(sel["episode"]))
+    local = sel["seed"] - sw.group_seeds(sel["group"]).start
+    ls1 = jax.tree_util.tree_map(lambda x: x[local : local + 1], ls)
+    params = trainer.env_params()
+    one = jax.tree_util.tree_map(lambda x: x[0], ls1)
+    files = _run_tests(
+        out, sw, setup, setup, lambda he: drive.learner_driver(he, trainer.learner, one), params
+    )
+    # the selected policy against its own random master, on the training traffic
+    scores = {}
+    for policy in ("greedy", "random"):
+        m = evaluate_policy(
+            cfg, trainer, ls1, episodes=sw.test_episodes, policy=policy, seed=sw.test_seed
+        )
+        scores[policy] = float(np.mean(m["reward_mean"]))
+    return {
+        "selected": sel,
+        **files,
+        "learned_score": scores["greedy"],
+        "random_score": scores["random"],
+    }
+
+
+def _test_idm(out: Path, sw: Sweep) -> dict:
+    from optdrive.experiments import drive
+    from optdrive.sim.config import EnvParams
+
+    c = sw.train
+    params = EnvParams(
+        density_min=c.density_min, density_max=c.density_max, max_steps=c.episode_steps
+    )
+    return _run_tests(out, sw, IDM, "continuous", drive.idm_driver, params)

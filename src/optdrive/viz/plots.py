@@ -1,0 +1,135 @@
+"""The report's figures (PNG) from plain data: lists of numbers keyed by setup / policy.
+
+Every function draws one figure, writes it atomically and returns the data it drew, read
+back from the figure's artists ({panel: {label: [y...]}}), so a report can show that its
+numbers and its figures agree.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from optdrive.atomic import atomic_path
+
+COLORS = {
+    "continuous": "tab:blue",
+    "options": "tab:orange",
+    "combined": "tab:green",
+    "hybrid": "tab:red",
+    "idm": "tab:gray",
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    _plt().close(fig)
+    return path
+
+
+def _lines(ax) -> dict:
+    return {ln.get_label(): [float(y) for y in ln.get_ydata()] for ln in ax.get_lines()}
+
+
+def _band(ax, x, series: dict, label: str):
+    color = COLORS.get(label)
+    ax.plot(x, series["mean"], label=label, color=color)
+    if "min" in series and "max" in series:
+        ax.fill_between(x, series["min"], series["max"], color=color, alpha=0.2, lw=0)
+
+
+def training_curves(curves: dict, path, x_key: str, xlabel: str) -> dict:
+    """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}} (EMA-smoothed)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for setup, c in curves.items():
+        _band(ax, c[x_key], c, setup)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("evaluation reward per step (EMA 0.1)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    drawn = {"reward": _lines(ax)}
+    _save(fig, path)
+    return drawn
+
+
+def overtaking(traces: dict, path) -> dict:
+    """traces: {policy: {'t': [T] (s), 'd': [T] (m), 'v': [T] (m/s)}} of one episode each."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for policy, tr in traces.items():
+        a1.plot(tr["t"], tr["d"], label=policy, color=COLORS.get(policy))
+        a2.plot(tr["t"], tr["v"], label=policy, color=COLORS.get(policy))
+    a1.set_ylabel("lateral position d (m)")
+    a2.set_ylabel("speed (m/s)")
+    a2.set_xlabel("time (s)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    a1.legend(ncol=3, fontsize=8)
+    drawn = {"d": _lines(a1), "v": _lines(a2)}
+    _save(fig, path)
+    return drawn
+
+
+def against_density(data: dict, metrics: dict, path) -> dict:
+    """data: {policy: {'densities': [D], metric: {'mean','min','max': [D]}}};
+    metrics: {metric: axis label}. One panel per metric, mean with its min-max band."""
+    plt = _plt()
+    n = len(metrics)
+    cols = 2
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(10, 3 * rows), squeeze=False)
+    drawn = {}
+    for ax, (metric, label) in zip(axes.ravel(), metrics.items(), strict=False):
+        for policy, d in data.items():
+            _band(ax, d["densities"], d[metric], policy)
+        ax.set_xlabel("traffic density (vehicles / km / lane)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        drawn[metric] = _lines(ax)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    axes[0, 0].legend(fontsize=8)
+    _save(fig, path)
+    return drawn
+
+
+def bars(values: dict, path, ylabel: str, groups: dict | None = None) -> dict:
+    """values: {label: number}, or with groups: {policy: {category: number}} as grouped bars."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    drawn = {}
+    if groups is None:
+        labels = list(values)
+        heights = [float(values[k]) for k in labels]
+        ax.bar(labels, heights, color=[COLORS.get(k, "tab:purple") for k in labels])
+        drawn["bars"] = dict(zip(labels, heights, strict=True))
+    else:
+        cats = list(groups)
+        width = 0.8 / max(len(values), 1)
+        for i, (policy, shares) in enumerate(values.items()):
+            h = [float(shares.get(c, 0.0)) for c in cats]
+            ax.bar(
+                np.arange(len(cats)) + i * width, h, width, label=policy, color=COLORS.get(policy)
+            )
+            drawn[policy] = dict(zip(cats, h, strict=True))
+        ax.set_xticks(np.arange(len(cats)) + 0.4 - width / 2, [groups[c] for c in cats])
+        ax.legend(fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, axis="y")
+    _save(fig, path)
+    return drawn

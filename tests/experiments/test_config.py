@@ -1,0 +1,63 @@
+"""Sweep specs: budgets, seed groups, units, validation, serialisation."""
+
+import dataclasses
+
+import pytest
+
+from optdrive.experiments.config import BUDGETS, IDM, Overrides, Sweep, Unit, budget_sweep
+
+
+def test_budgets():
+    paper = budget_sweep("paper")
+    t = paper.train
+    assert (t.seeds, t.episodes, t.episode_steps, t.buffer_size) == (10, 300, 5000, 1_000_000)
+    assert (t.agent.gamma, t.agent.tau, t.agent.lr_critic) == (0.99, 1e-3, 5e-4)
+    assert paper.test_episodes == 10 and max(paper.test_densities) > t.density_max
+    assert min(paper.test_densities) < t.density_min
+    assert set(BUDGETS) == {"tiny", "quick", "paper"}
+    with pytest.raises(ValueError, match="budget='huge'"):
+        budget_sweep("huge")
+
+
+def test_seed_groups_partition_the_seeds():
+    sw = dataclasses.replace(budget_sweep("paper"), seed_groups=3)
+    groups = [list(sw.group_seeds(g)) for g in range(3)]
+    assert sum(groups, []) == list(range(10))
+    cfgs = [sw.train_config("options", g) for g in range(3)]
+    assert [(c.seeds, c.first_seed, c.setup) for c in cfgs] == [
+        (3, 0, "options"), (3, 3, "options"), (4, 6, "options"),
+    ]  # fmt: skip
+
+
+def test_units_and_names():
+    sw = dataclasses.replace(budget_sweep("tiny"), setups=("hybrid", "options"), seed_groups=2)
+    names = [u.name for u in sw.units()]
+    assert names == [
+        "train-hybrid-g0", "train-hybrid-g1", "train-options-g0", "train-options-g1",
+        "test-hybrid", "test-options", f"test-{IDM}",
+    ]  # fmt: skip
+    assert Unit("test", "hybrid").name == "test-hybrid"
+
+
+def test_round_trip():
+    sw = Overrides(setups=("combined",), seeds=4, seed_groups=2, test_densities=(2.0, 9.0)).apply(
+        budget_sweep("quick")
+    )
+    assert Sweep.from_dict(sw.to_dict()) == sw
+    assert (sw.train.seeds, sw.seed_groups, sw.setups) == (4, 2, ("combined",))
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"setups": ("hybrid", "walk")}, "setups"),
+        ({"setups": ()}, "setups"),
+        ({"setups": ("hybrid", "hybrid")}, "setups"),
+        ({"seed_groups": 3}, "seed_groups"),  # more groups than the 2 seeds
+        ({"test_densities": (-1.0,)}, "test_densities"),
+        ({"test_steps": 0}, "test_steps"),
+    ],
+)
+def test_bad_sweeps_name_the_field(kw, field):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(budget_sweep("tiny"), **kw)

@@ -1,0 +1,169 @@
+"""The reproduction end to end on the tiny budget: every report file, numbers that match the
+figures, Ray equal to local, and a killed sweep that resumes without redoing a unit.
+
+One setup (options) and the IDM/MOBIL ego keep it short; the units share one persistent
+compilation cache, so only the first sweep compiles.
+"""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from optdrive.experiments import budget_sweep, reproduce, run_units
+from optdrive.experiments.metrics import ema
+from optdrive.experiments.units import load_traces
+
+FIGURES = (
+    "training_steps",
+    "training_wall",
+    "overtaking",
+    "density",
+    "option_activity",
+    "training_time",
+)
+
+
+def tiny():
+    return dataclasses.replace(budget_sweep("tiny"), setups=("options",))
+
+
+def quiet(*a):
+    pass
+
+
+@pytest.fixture(scope="session")
+def cache():
+    return os.environ["JAX_COMPILATION_CACHE_DIR"]  # the session's (tests/conftest.py)
+
+
+@pytest.fixture(scope="session")
+def local_sweep(tmp_path_factory, cache):
+    out = tmp_path_factory.mktemp("sweep") / "local"
+    data = reproduce(tiny(), out, executor="local", workers=2, compile_cache=cache, echo=quiet)
+    return out, data
+
+
+def test_every_report_file_is_written(local_sweep):
+    out, data = local_sweep
+    for f in ("report.md", "report.html", "results.json", "sweep.json"):
+        assert (out / f).stat().st_size > 0, f
+    for name in FIGURES:
+        assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG", name
+    import imageio.v3 as iio
+
+    for policy in ("options", "idm"):
+        frames = iio.imread(out / "gifs" / f"{policy}.gif", index=None)
+        assert frames.shape[0] == 30 // 5  # overtaking_steps / gif_every
+    md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    for row in data["claims"]:
+        assert row["claim"] in md and row["verdict"] in ("holds", "does not hold", "not measured")
+        assert row["claim"] in page
+    assert len(data["claims"]) == 6
+    assert json.loads((out / "results.json").read_text()) == data
+
+
+def test_results_match_the_figures_and_the_logs(local_sweep):
+    out, data = local_sweep
+    figs, tr, te = data["figures"], data["training"]["options"], data["tests"]
+    # training curves: the EMA of the per-seed evaluation rewards, as logged in eval.csv
+    from optdrive.train.logs import read_csv
+
+    rows = read_csv(out / "train" / "options-g0" / "eval.csv")
+    logged = [[r["reward_mean"] for r in rows if r["seed"] == s] for s in (0, 1)]
+    np.testing.assert_allclose(tr["reward_mean"], logged)
+    drawn = figs["training_steps"]["data"]["reward"]["options"]
+    np.testing.assert_allclose(drawn, ema(np.asarray(logged), 0.1).mean(0))
+    # overtaking and density panels draw the test numbers
+    for p in ("options", "idm"):
+        assert figs["overtaking"]["data"]["d"][p] == pytest.approx(te[p]["overtaking"]["d"])
+        d = figs["density"]["data"]
+        assert d["reward_mean"][p] == pytest.approx(te[p]["density"]["reward_mean"]["mean"])
+        assert d["speed_mean"][p] == pytest.approx(te[p]["density"]["speed_mean"]["mean"])
+    traces = load_traces(out / "tests" / "options.npz")
+    assert te["options"]["overtaking"]["d"] == pytest.approx(traces["overtaking"]["d"][0].tolist())
+    bars = figs["training_time"]["data"]["bars"]
+    assert bars["options"] == pytest.approx(tr["train_wall_s"])
+    act = figs["option_activity"]["data"]["options"]
+    assert act == pytest.approx(te["options"]["option_activity"])
+    assert sum(act.values()) == pytest.approx(1.0)  # one option at a time in this setup
+
+
+def _comparable(data):
+    """results.json without what depends on the machine's speed or the executor."""
+    d = json.loads(json.dumps(data))
+    for k in ("machine", "executor", "invocation_wall_s", "sweep_wall_s", "units"):
+        d.pop(k)
+    for t in d["training"].values():
+        t.pop("train_wall_s"), t.pop("train_wall_s_at")
+    for k in ("training_wall", "training_time"):
+        d["figures"].pop(k)
+    return d
+
+
+def test_ray_and_local_give_identical_results(local_sweep, cache, tmp_path):
+    pytest.importorskip("ray")
+    out, data = local_sweep
+    ray_data = reproduce(
+        tiny(), tmp_path / "ray", executor="ray", workers=2, compile_cache=cache, echo=quiet
+    )
+    assert _comparable(ray_data) == _comparable(data)
+    for f in ("tests/options.npz", "tests/idm.npz", "train/options-g0/final.npz"):
+        a, b = np.load(out / f), np.load(tmp_path / "ray" / f)
+        assert a.files == b.files
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{f}:{k}")
+
+
+def _log(out: Path):
+    return [json.loads(x) for x in (out / "units" / "log.jsonl").read_text().splitlines()]
+
+
+def test_a_killed_sweep_resumes_without_redoing_finished_units(tmp_path, cache):
+    # local workers run with the flags of the fixture's: their programs come from the cache
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "optdrive.cli", "reproduce", "--budget", "tiny",
+           "--setups", "options", "--workers", "1", "--out", str(out),
+           "--compile-cache", cache]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    first = out / "units" / "train-options-g0.json"
+    deadline = time.time() + 300
+    while not first.exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.time() < deadline, "the first unit did not finish"
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = {p.stem: p.stat().st_mtime_ns for p in (out / "units").glob("*.json")}
+    assert "train-options-g0" in done_before and len(done_before) < 3
+    assert not (out / "results.json").exists()
+
+    data = reproduce(tiny(), out, executor="local", workers=1, compile_cache=cache, echo=quiet)
+    started_again = [
+        e["unit"] for e in _log(out) if e["event"] == "start" and e["pid"] == os.getpid()
+    ]
+    all_units = {"train-options-g0", "test-options", "test-idm"}
+    assert sorted(started_again) == sorted(all_units - set(done_before))
+    for name, mtime in done_before.items():
+        assert (out / "units" / f"{name}.json").stat().st_mtime_ns == mtime, name
+    assert set(data["units"]) == all_units
+    # once finished, a rerun starts nothing
+    n_starts = sum(e["event"] == "start" for e in _log(out))
+    run_units(tiny(), out, executor="inline", compile_cache=cache, echo=quiet)
+    assert sum(e["event"] == "start" for e in _log(out)) == n_starts
+
+
+def test_resuming_another_sweep_is_refused_and_changes_nothing(local_sweep):
+    out, _ = local_sweep
+    before = (out / "sweep.json").read_bytes()
+    other = dataclasses.replace(tiny(), train=tiny().train.replace(seeds=3))
+    with pytest.raises(ValueError, match=r"train\.seeds \(sweep: 2, given: 3\)"):
+        run_units(other, out, executor="inline", echo=quiet)
+    assert (out / "sweep.json").read_bytes() == before
