@@ -117,3 +117,23 @@ def test_lane_change_aborts_when_target_lane_fills_alongside():
     far = {"s": 1500.0, "lane": 2, "v": 25.0}
     assert _targets([far, me, other])[1] == 0
     assert _targets([far, me, {**other, "s": 1000.0}])[1] == 1
+
+
+def test_overtaking_benchmark_vehicle_keeps_its_lane_and_the_idm_ego_passes_it():
+    """Regression: an IDM/MOBIL slow vehicle yielded to the approaching ego by moving left."""
+    from optdrive.agents.idm_ego import idm_ego_action
+
+    env = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
+    _, state = env.reset(jax.random.PRNGKey(0), P)
+
+    def body(st, _):
+        a = idm_ego_action(env, st, P)
+        _, st, *_ = env.step_env(jax.random.PRNGKey(0), st, a, P)
+        return st, st
+
+    _, traj = jax.jit(lambda st: jax.lax.scan(body, st, None, length=400))(state)
+    d, s = np.asarray(traj.d), np.asarray(traj.s)
+    centre = float(env.road.lane_center(0))
+    assert np.abs(d[:, 1] - centre).max() < 1e-3  # the slow vehicle never leaves lane 0
+    assert d[:, 0].max() > centre + 0.5 * env.road.lane_width  # the ego went round it
+    assert s[-1, 0] > s[-1, 1] and not np.asarray(traj.ego_collided).any()

@@ -240,9 +240,9 @@ def _intro(data: dict) -> str:
         f"{t['episode_steps']} steps; tests: {sw['test_episodes']} episodes of "
         f"{sw['test_steps']} steps at densities {sw['test_densities']} (vehicles / km / lane) "
         f"and the overtaking benchmark. Machine: {m['processor']}, {m['cpus']} CPUs, "
-        f"JAX {m['jax']} ({m['backend']}); executor {data['executor']}; units ran for "
-        f"{data['sweep_wall_s']:.0f} s (first start to last end), the training's compilation "
-        "included."
+        f"JAX {m['jax']} ({m['backend']}); executor {data['executor']}; first unit start "
+        f"to last unit end {data['sweep_wall_s']:.0f} s (over all invocations, pauses and "
+        "compilation included)."
     )
 
 

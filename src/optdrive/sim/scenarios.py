@@ -104,14 +104,18 @@ def random_traffic(key, road: Road, config, params) -> SimState:
 
 
 def overtaking(key, road: Road, config, params) -> SimState:
-    """The ego at the limit in the rightmost lane, 80 m behind one vehicle driving 20 m/s."""
+    """The ego at the limit in the rightmost lane, 80 m behind one vehicle driving 20 m/s.
+
+    That vehicle is a rule-based slow driver wanting 20 m/s: with no leader it never changes
+    lanes (an IDM/MOBIL one would yield to the faster ego by moving left), so the ego has to
+    overtake it."""
     n = config.n_vehicles
     idx = jnp.arange(n)
     length, width = _sizes(key, params, n)
     valid = idx < 2
     s = jnp.where(idx == 1, 80.0, 0.0) + 0.0 * idx
     v = jnp.where(idx == 0, params.speed_limit, 20.0) + 0.0 * idx
-    kind = jnp.where(idx == 0, EGO, IDM)
+    kind = jnp.where(idx == 0, EGO, RULE_SLOW)
     lane = jnp.zeros(n, jnp.int32)
     return make_state(road, s, road.lane_center(lane), v, length, width, valid, kind, v, lane)
 
