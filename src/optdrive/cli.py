@@ -16,7 +16,8 @@ from typing import Literal
 import tyro
 import tyro.conf
 
-from optdrive.train.config import TrainConfig  # no JAX backend starts on import
+from optdrive.experiments.config import Overrides  # no JAX backend starts on import
+from optdrive.train.config import TrainConfig
 
 
 @dataclass
@@ -232,24 +233,8 @@ class Reproduce:
     """Ray cluster address (e.g. 'auto' or 'ray://host:10001'); default: a local instance."""
     workers: int = 0
     """Worker processes (local) or CPUs of the local Ray instance; 0: all cores."""
-    setups: tuple[Literal["continuous", "options", "combined", "hybrid"], ...] | None = None
-    """Setups to train and test (default: all four)."""
-    seeds: int | None = None
-    """Seeds R per setup (default: the budget's)."""
-    seed_groups: int | None = None
-    """Training units per setup, each a group of seeds (default 1: all seeds vmapped)."""
-    episodes: int | None = None
-    """Training episodes per seed (default: the budget's)."""
-    episode_steps: int | None = None
-    """Steps T per training episode (default: the budget's)."""
-    eval_every: int | None = None
-    """Evaluate every this many episodes (default: the budget's)."""
-    test_steps: int | None = None
-    """Steps per test episode at each density (default: the budget's)."""
-    test_episodes: int | None = None
-    """Test episodes per density and on the overtaking benchmark (default 10)."""
-    test_densities: tuple[float, ...] | None = None
-    """Test densities in vehicles / km / lane (default: the budget's)."""
+    change: Overrides = field(default_factory=Overrides)
+    """Budget fields to change (flags without a prefix: --seeds, --episodes, ...)."""
     compile_cache: str = ""
     """Folder of JAX's persistent compilation cache shared by the units ('': OUT/.jax_cache;
     'none': no cache)."""
@@ -258,13 +243,10 @@ class Reproduce:
 
 
 def reproduce(cmd: Reproduce) -> dict:
-    from optdrive.experiments import Overrides, budget_sweep
+    from optdrive.experiments import budget_sweep
     from optdrive.experiments.sweep import reproduce as run
 
-    kw = {f: getattr(cmd, f) for f in Overrides.__dataclass_fields__ if f != "extra"}
-    if cmd.address and cmd.executor != "ray":
-        raise ValueError(f"address={cmd.address!r}: only --executor ray takes an address")
-    sweep = Overrides(**kw).apply(budget_sweep(cmd.budget))
+    sweep = cmd.change.apply(budget_sweep(cmd.budget))
     echo = (lambda *a: print(*a, file=sys.stderr)) if cmd.json else print
     cache = None if cmd.compile_cache == "none" else cmd.compile_cache
     data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache)
@@ -321,7 +303,9 @@ def main(argv: list[str] | None = None) -> None:
         elif cmd == "train":
             train(rest)
         elif cmd == "reproduce":
-            reproduce(tyro.cli(Reproduce, args=rest, prog="optdrive reproduce"))
+            reproduce(
+                tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
+            )
         elif cmd == "evaluate":
             evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
         else:

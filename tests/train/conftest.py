@@ -1,28 +1,13 @@
 import pytest
 
-from optdrive.agents.config import AgentConfig
+from optdrive.experiments.config import budget_sweep
 from optdrive.train import TrainConfig
 
 
 def tiny(setup="options", **kw) -> TrainConfig:
-    """A configuration that compiles and runs in seconds (light traffic, short episodes)."""
-    base = dict(
-        setup=setup,
-        seeds=2,
-        episodes=3,
-        episode_steps=40,
-        warmup_steps=40,
-        buffer_size=400,
-        eval_every=1,
-        eval_episodes=2,
-        eval_steps=20,
-        checkpoint_every=1,
-        n_vehicles=20,
-        density_min=2.0,
-        density_max=3.0,
-        agent=AgentConfig(batch_size=16),
-    )
-    return TrainConfig(**(base | kw))
+    """A configuration that compiles and runs in seconds (light traffic, short episodes):
+    the training protocol of the tiny reproduction budget."""
+    return budget_sweep("tiny").train.replace(setup=setup, **kw)
 
 
 @pytest.fixture

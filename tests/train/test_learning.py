@@ -2,8 +2,9 @@
 own random master and its untrained self by margins a learner that does not learn (or
 learns the wrong sign) does not reach.
 
-Budget: 2 seeds x 30 episodes x 1000 steps; the paper's gamma = 0.99 and tau = 1e-3 need
-~1e5 steps to move, so this budget uses gamma 0.95, tau 0.05 and learning rates 1e-3.
+Budget: the quick reproduction's, with 2 seeds x 30 episodes x 1000 steps; the paper's
+gamma = 0.99 and tau = 1e-3 need ~1e5 steps to move, so it uses gamma 0.95, tau 0.05 and
+learning rates 1e-3.
 Scores are mean rewards per step (1 is the best), averaged over 8 evaluation episodes of
 500 steps, 2 seeds and the evaluations in the last third of training.
 """
@@ -12,37 +13,16 @@ import jax
 import numpy as np
 import pytest
 
-from optdrive.agents.config import AgentConfig
-from optdrive.train import TrainConfig, make_train
+from optdrive.experiments.config import budget_sweep
+from optdrive.train import make_train
 
 MARGIN_RANDOM = 0.04
 MARGIN_UNTRAINED = 0.02
 
 
 def budget(setup):
-    return TrainConfig(
-        setup=setup,
-        seeds=2,
-        episodes=30,
-        episode_steps=1000,
-        warmup_steps=1000,
-        buffer_size=30_000,
-        eval_every=5,
-        eval_episodes=8,
-        eval_steps=500,
-        n_vehicles=20,
-        density_min=2.0,
-        density_max=3.0,
-        agent=AgentConfig(
-            gamma=0.95,
-            tau=0.05,
-            lr_critic=1e-3,
-            lr_actor=1e-3,
-            explore_decay_steps=10_000,
-            eps_start=0.5,
-            sigma_start=0.3,
-        ),
-    )
+    """The quick reproduction budget's training protocol, with 2 seeds."""
+    return budget_sweep("quick").train.replace(setup=setup, seeds=2)
 
 
 @pytest.mark.parametrize("setup", ["continuous", "options", "combined", "hybrid"])

@@ -17,6 +17,7 @@ import optax
 from flax import struct
 
 from optdrive.agents.config import AgentConfig
+from optdrive.agents.networks import init_twins
 from optdrive.agents.targets import masked_argmax
 
 
@@ -113,6 +114,17 @@ class Learner:
         raise NotImplementedError
 
     # -- shared ---------------------------------------------------------------------------
+    def init_actor_critic(self, key) -> LearnerState:
+        """Twin critics on (obs, continuous action), the actor, target copies of both and
+        their optimisers: the initial state of the actor-critic learners (STD3, P-DQN)."""
+        k_c, k_a = jax.random.split(key)
+        o, a = jnp.zeros(self.obs_size), jnp.zeros(self.cont_dim)
+        critic = init_twins(self.critic, k_c, o, a)
+        actor = self.actor.init(k_a, o)
+        return LearnerState(
+            critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
+        )
+
     def delayed_actor_and_targets(self, ls: LearnerState, critic, critic_opt, b, step):
         """After the critic step (STD3, P-DQN): the actor step on `self.actor_loss` with
         the updated critic every actor_stride steps (actor_loss NaN otherwise), then the

@@ -24,7 +24,7 @@ from optdrive.agents.base import (
     truncated_gaussian,
     twin_mse,
 )
-from optdrive.agents.networks import Actor, HybridCritic, apply_twins, init_twins
+from optdrive.agents.networks import Actor, HybridCritic, apply_twins
 from optdrive.agents.targets import (
     clipped_double_option_target,
     hybrid_actor_objective,
@@ -44,13 +44,7 @@ class PDQN(Learner):
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
 
     def init(self, key) -> LearnerState:
-        k_c, k_a = jax.random.split(key)
-        o, v = jnp.zeros(self.obs_size), jnp.zeros(self.cont_dim)
-        critic = init_twins(self.critic, k_c, o, v)
-        actor = self.actor.init(k_a, o)
-        return LearnerState(
-            critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
-        )
+        return self.init_actor_critic(key)
 
     def act(self, ls, obs, mask, key, eps, sigma):
         k_v, k_o = jax.random.split(key)

@@ -23,7 +23,7 @@ from optdrive.agents.base import (
     truncated_gaussian,
     twin_mse,
 )
-from optdrive.agents.networks import Actor, Critic, apply_twins, init_twins
+from optdrive.agents.networks import Actor, Critic, apply_twins
 from optdrive.agents.targets import smoothness, td3_target
 
 
@@ -38,13 +38,7 @@ class TD3(Learner):
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
 
     def init(self, key) -> LearnerState:
-        k_c, k_a = jax.random.split(key)
-        o, a = jnp.zeros(self.obs_size), jnp.zeros(self.cont_dim)
-        critic = init_twins(self.critic, k_c, o, a)
-        actor = self.actor.init(k_a, o)
-        return LearnerState(
-            critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
-        )
+        return self.init_actor_critic(key)
 
     def act(self, ls, obs, mask, key, eps, sigma):
         mu = self.actor.apply(ls.actor, obs)

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Literal
 
 from optdrive.agents.base import SETUPS
 from optdrive.agents.config import AgentConfig
@@ -187,29 +188,31 @@ def budget_sweep(name: str) -> Sweep:
 
 @dataclass(frozen=True)
 class Overrides:
-    """Fields of a budget to change (None: the budget's value)."""
+    """Fields of a budget to change (None: the budget's value); `optdrive reproduce` flags."""
 
-    setups: tuple[str, ...] | None = None
+    setups: tuple[Literal["continuous", "options", "combined", "hybrid"], ...] | None = None
+    """Setups to train and test (default: all four)."""
     seeds: int | None = None
+    """Seeds R per setup (default: the budget's)."""
     seed_groups: int | None = None
+    """Training units per setup, each a group of seeds (default 1: all seeds vmapped)."""
     episodes: int | None = None
+    """Training episodes per seed (default: the budget's)."""
     episode_steps: int | None = None
+    """Steps T per training episode (default: the budget's)."""
     eval_every: int | None = None
+    """Evaluate every this many episodes (default: the budget's)."""
     test_steps: int | None = None
+    """Steps per test episode at each density (default: the budget's)."""
     test_episodes: int | None = None
+    """Test episodes per density and on the overtaking benchmark (default 10)."""
     test_densities: tuple[float, ...] | None = None
-    extra: dict = field(default_factory=dict)
+    """Test densities in vehicles / km / lane (default: the budget's)."""
 
     def apply(self, sweep: Sweep) -> Sweep:
-        train_kw = {
-            k: getattr(self, k)
-            for k in ("seeds", "episodes", "episode_steps", "eval_every")
-            if getattr(self, k) is not None
-        }
-        train = sweep.train.replace(**train_kw) if train_kw else sweep.train
-        kw = {
-            k: getattr(self, k)
-            for k in ("setups", "seed_groups", "test_steps", "test_episodes", "test_densities")
-            if getattr(self, k) is not None
-        }
-        return dataclasses.replace(sweep, train=train, **kw, **self.extra)
+        given = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+        train = {k: given.pop(k) for k in TRAIN_FIELDS if k in given}
+        return dataclasses.replace(sweep, train=sweep.train.replace(**train), **given)
+
+
+TRAIN_FIELDS = ("seeds", "episodes", "episode_steps", "eval_every")  # of Sweep.train

@@ -23,8 +23,6 @@ from optdrive.sim.config import SimConfig, max_vehicles_for_density
 from optdrive.sim.env import Env
 from optdrive.sim.reward import ego_headway_gap
 
-TRACE_FIELDS = ("reward", "v", "d", "gap", "lon", "lat", "alive", "collision")
-
 
 def learner_driver(he: HierarchicalEnv, learner, ls) -> Callable:
     """act() of a learner's greedy master policy with parameters `ls` (one seed)."""
@@ -112,7 +110,6 @@ def trace_scenario(he: HierarchicalEnv, act, steps, episodes, key) -> dict:
 
 
 __all__ = [
-    "TRACE_FIELDS",
     "density_sim",
     "idm_driver",
     "learner_driver",

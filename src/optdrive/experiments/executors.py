@@ -122,13 +122,17 @@ class InlineExecutor:
         pass
 
 
-def make_executor(name: str, address: str | None = None, workers: int = 0):
+def check_executor(name: str, address: str | None = None) -> None:
     if name not in EXECUTORS:
         raise ValueError(f"executor={name!r}: must be one of {EXECUTORS}")
+    if address and name != "ray":
+        raise ValueError(f"address={address!r}: only --executor ray takes an address")
+
+
+def make_executor(name: str, address: str | None = None, workers: int = 0):
+    check_executor(name, address)
     if name == "local":
         return LocalExecutor(workers)
     if name == "ray":
         return RayExecutor(address, workers)
-    if address:
-        raise ValueError(f"address={address!r}: only the ray executor takes an address")
     return InlineExecutor()

@@ -13,7 +13,7 @@ import numpy as np
 
 from optdrive.experiments import metrics as M
 from optdrive.experiments.claims import claims
-from optdrive.experiments.config import IDM, Sweep
+from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.units import load_traces, run_dir
 from optdrive.options.core import OPTION_NAMES
 from optdrive.sim.config import SimConfig
@@ -51,7 +51,7 @@ def training_data(out: Path, sw: Sweep, setup: str, results: dict) -> dict:
         d = run_dir(out, setup, g)
         evals.append(read_csv(d / "eval.csv"))
         episodes.append(read_csv(d / "episodes.csv"))
-        walls.append(results[f"train-{setup}-g{g}"]["summary"]["train_wall_s"])
+        walls.append(results[Unit("train", setup, g).name]["summary"]["train_wall_s"])
     eps = sorted({int(r["episode"]) for r in evals[0]})
     curve = []  # (R, K) reward_mean per global seed
     wall_at = np.zeros(len(eps))
@@ -96,19 +96,20 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     tr = load_traces(out / result["traces"])
     dens, over = tr["density"], tr["overtaking"]
     per = M.episode_metrics(dens, lw, nl, dmax)  # (D, E)
+    n_dens = len(sw.test_densities)
     density = {"densities": list(sw.test_densities)}
     for k in M.EPISODE_METRICS:
         density[k] = {
-            s: [M.summary(per[k][i])[s] for i in range(len(sw.test_densities))]
-            for s in ("mean", "min", "max")
+            s: [M.summary(per[k][i])[s] for i in range(n_dens)] for s in ("mean", "min", "max")
         }
-    lct = []
-    for i in range(len(sw.test_densities)):
-        one = {k: v[i] for k, v in dens.items()}
-        lct.append(M.summary(M.lane_change_stats(one, dt, lw, nl)["times"]))
+    per_density = [
+        M.lane_change_stats({k: v[i] for k, v in dens.items()}, dt, lw, nl) for i in range(n_dens)
+    ]
+    lct = [M.summary(x["times"]) for x in per_density]
     density["lane_change_time"] = {s: [x[s] for x in lct] for s in ("mean", "min", "max")}
-    lc_d, lc_o = M.lane_change_stats(dens, dt, lw, nl), M.lane_change_stats(over, dt, lw, nl)
-    times, shoots = lc_d["times"] + lc_o["times"], lc_d["overshoots"] + lc_o["overshoots"]
+    lc_o = M.lane_change_stats(over, dt, lw, nl)
+    times = [t for x in (*per_density, lc_o) for t in x["times"]]
+    shoots = [o for x in (*per_density, lc_o) for o in x["overshoots"]]
     alive = over["alive"][0].astype(bool)
     return {
         "density": density,
@@ -151,11 +152,11 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
     training, tests = {}, {}
     for s in sw.setups:
         t = training_data(out, sw, s, results)
-        r = results[f"test-{s}"]
+        r = results[Unit("test", s).name]
         t |= {k: r[k] for k in ("selected", "learned_score", "random_score")}
         training[s] = t
     for name in (*sw.setups, IDM):
-        r = results[f"test-{name}"]
+        r = results[Unit("test", name).name]
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
     data["claims"] = claims(data)

@@ -13,24 +13,14 @@ import time
 from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep
-from optdrive.experiments.executors import make_executor
+from optdrive.experiments.executors import check_executor, make_executor
 from optdrive.experiments.units import UNIT_DIR, finished, run_unit
-
-
-def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k), b.get(k)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out += _diff(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            out.append(f"{prefix}{k} (sweep: {va!r}, given: {vb!r})")
-    return out
 
 
 def check_sweep_file(out: Path, sweep: Sweep) -> None:
     """Write out/sweep.json, or check that the sweep there is this one (resume)."""
     from optdrive.train.checkpoint import atomic_write_text
+    from optdrive.train.run import config_diff
 
     path = out / "sweep.json"
     given = json.loads(sweep.to_json())
@@ -39,7 +29,7 @@ def check_sweep_file(out: Path, sweep: Sweep) -> None:
             have = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: unreadable ({e})") from None
-        diff = _diff(have, given)
+        diff = config_diff(have, given, label="sweep")
         if diff:
             raise ValueError(f"{out}: holds another sweep; it differs in " + "; ".join(diff))
         return
@@ -63,6 +53,7 @@ def run_units(
     compile_cache: folder of JAX's persistent compilation cache shared by the units
     ("": out/.jax_cache; None: no cache)."""
     out = Path(out)
+    check_executor(executor, address)  # before anything is written
     if compile_cache == "":
         compile_cache = str(out.resolve() / ".jax_cache")
     check_sweep_file(out, sweep)

@@ -138,18 +138,20 @@ def _run_tests(out: Path, sw: Sweep, name: str, mode: str, make_act, params) -> 
     dens = drive.scenario_env(
         drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params, mode
     )
+    act = make_act(over)
     traces = {
         "overtaking": drive.trace_scenario(
-            over, make_act(over), sw.overtaking_steps, sw.test_episodes, k_over
+            over, act, sw.overtaking_steps, sw.test_episodes, k_over
         ),
         "density": drive.trace_densities(
             dens, make_act(dens), sw.test_densities, sw.test_steps, sw.test_episodes, k_dens
         ),
     }
     _save_traces(out / TEST_DIR / f"{name}.npz", traces)
-    act = make_act(over)
+    # the GIF replays the plotted episode (the tracer's first) with its whole state
+    first = jax.random.split(k_over, sw.test_episodes)[0]
     states, rewards, infos = rollout_master(
-        over, lambda k, hs, obs: act(k, hs, obs, params), sw.overtaking_steps, k_over, params
+        over, lambda k, hs, obs: act(k, hs, obs, params), sw.overtaking_steps, first, params
     )
     gif = out / GIF_DIR / f"{name}.gif"
     gif.parent.mkdir(parents=True, exist_ok=True)

@@ -27,16 +27,18 @@ from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, TensorBoard
 from optdrive.train.loop import Trainer, TrainState, make_train
 
 
-def _config_diff(a: dict, b: dict, prefix="") -> list[str]:
+def config_diff(a: dict, b: dict, prefix="", label="run") -> list[str]:
+    """'field (label: a's value, given: b's value)' for every field where the dicts differ
+    (nested dicts by dotted name; tuples and lists compare equal)."""
     out = []
     for k in sorted(set(a) | set(b)):
         va, vb = a.get(k), b.get(k)
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += _config_diff(va, vb, f"{prefix}{k}.")
+            out += config_diff(va, vb, f"{prefix}{k}.", label)
         elif (list(va) if isinstance(va, tuple) else va) != (
             list(vb) if isinstance(vb, tuple) else vb
         ):
-            out.append(f"{prefix}{k} (run: {va!r}, given: {vb!r})")
+            out.append(f"{prefix}{k} ({label}: {va!r}, given: {vb!r})")
     return out
 
 
@@ -134,7 +136,7 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
     key = jax.random.PRNGKey(config.seed)
     state, start, wall0 = None, 0, 0.0
     if resume:
-        diff = _config_diff(load_run_config(out).protocol_dict(), config.protocol_dict())
+        diff = config_diff(load_run_config(out).protocol_dict(), config.protocol_dict())
         if diff:
             raise ValueError(f"{out}: config differs from the run's in " + "; ".join(diff))
         ckpt = out / "checkpoint.npz"
