@@ -260,7 +260,7 @@ def test_td3_target_without_noise_is_clipped_double_q_at_target_actor():
     a1 = learner.actor.apply(ls.actor_target, b["next_obs"])
     qt = [f64(learner.critic.apply(twin(ls.critic_target, i), b["next_obs"], a1)) for i in (0, 1)]
     y_ref = f64(b["reward"]) + GAMMA * (1 - b["terminated"]) * np.minimum(qt[0], qt[1])
-    y = learner.critic_target(ls, jb(b), jax.random.PRNGKey(7))
+    y = learner.critic_target(ls, jb(b), learner.update_noise(jax.random.PRNGKey(7), (), B))
     np.testing.assert_allclose(f64(y), y_ref, **TOL)
     np.testing.assert_allclose(f64(y)[[0, 5]], b["reward"][[0, 5]], **TOL)
 
@@ -269,7 +269,9 @@ def test_td3_target_smoothing_noise_is_clipped_and_bounded():
     cfg = AgentConfig(target_noise=1.0, target_noise_clip=0.3)
     rng = np.random.default_rng(5)
     mu = jnp.asarray(rng.uniform(-1, 1, (2000, 2)).astype(np.float32))
-    a = np.asarray(smoothed_target_action(jax.random.PRNGKey(0), mu, cfg))
+    a = np.asarray(
+        smoothed_target_action(jax.random.normal(jax.random.PRNGKey(0), mu.shape), mu, cfg)
+    )
     dev = np.abs(a - np.asarray(mu))
     assert np.all(a >= -1.0) and np.all(a <= 1.0)
     assert np.all(dev <= cfg.target_noise_clip + 1e-6)
@@ -281,10 +283,10 @@ def test_td3_target_smoothing_noise_is_clipped_and_bounded():
     learner = make_learner("continuous", cfg.replace(gamma=GAMMA), OBS)
     ls = state(learner, 4)
     b = jb(batch(learner, rng))
-    k1, k2 = jax.random.PRNGKey(1), jax.random.PRNGKey(2)
-    y1, y2 = learner.critic_target(ls, b, k1), learner.critic_target(ls, b, k1)
-    np.testing.assert_array_equal(np.asarray(y1), np.asarray(y2))  # a function of the key
-    assert not np.allclose(np.asarray(y1), np.asarray(learner.critic_target(ls, b, k2)))
+    n1, n2 = (learner.update_noise(jax.random.PRNGKey(k), (), B) for k in (1, 2))
+    y1, y2 = learner.critic_target(ls, b, n1), learner.critic_target(ls, b, n1)
+    np.testing.assert_array_equal(np.asarray(y1), np.asarray(y2))  # a function of the draws
+    assert not np.allclose(np.asarray(y1), np.asarray(learner.critic_target(ls, b, n2)))
     assert not np.allclose(np.asarray(y1), reference_target(learner, ls, batch_np(b)))
 
 
@@ -327,7 +329,7 @@ def test_pdqn_target_without_noise_by_numpy():
     qmin = np.minimum(qt[0][np.arange(B), o1], qt[1][np.arange(B), o1])
     y_ref = f64(b["reward"]) + GAMMA * (1 - b["terminated"]) * qmin
     assert o1[0] == 2
-    y = learner.critic_target(ls, jb(b), jax.random.PRNGKey(0))
+    y = learner.critic_target(ls, jb(b), learner.update_noise(jax.random.PRNGKey(0), (), B))
     np.testing.assert_allclose(f64(y), y_ref, **TOL)
 
 

@@ -67,3 +67,44 @@ def test_replay_holds_what_the_targets_need():
     # consecutive transitions chain: s' of step t is s of step t + 1
     np.testing.assert_array_equal(np.asarray(t["next_obs"][:-1]), np.asarray(t["obs"][1:]))
     assert ((np.asarray(t["a_disc"]) >= 0) & (np.asarray(t["a_disc"]) < 16)).all()
+
+
+@pytest.mark.parametrize("setup", ["continuous", "hybrid", "options"])
+@pytest.mark.parametrize(("g0", "n"), [(3, 6), (4, 5), (1, 1), (0, 0)])
+def test_stride_unrolled_updates_equal_one_step_at_a_time(setup, g0, n):
+    """`_updates` (prologue, unrolled stride periods, epilogue) takes the same gradient steps
+    as `update_from_noise` called once per step with a traced step index (real branches)."""
+    tr = make_train(tiny(setup))
+    ts, _ = _train(tr, jax.random.PRNGKey(5), 1)  # a filled buffer
+    ls, bufs = ts.seeds.learner, ts.seeds.buffer
+    key = jax.random.split(jax.random.PRNGKey(6), tr.config.seeds)
+    got, sums, counts = jax.jit(tr._updates)(ls, bufs, key, jax.numpy.int32(g0), n)
+
+    # the reference: the same draws, one jitted step at a time, step index traced
+    T, B, L = tr.config.episode_steps, tr.config.agent.batch_size, tr.learner
+    k_idx, k_noise = jax.vmap(jax.random.split, out_axes=1)(key)
+    from optdrive.agents import replay
+
+    idx = jax.vmap(lambda b, k: replay.sample_indices(b, k, (T, B)))(bufs, k_idx)
+    noise = jax.vmap(lambda k: L.update_noise(k, (T,), B))(k_noise)
+
+    @jax.jit
+    def one(ls, i, step):
+        def seed(ls, buf, ix, nz):
+            return L.update_from_noise(ls, tr.codec.decode(replay.take(buf, ix)), nz, step)
+
+        at = jax.tree_util.tree_map(lambda x: x[:, i], (idx, noise))
+        return jax.vmap(seed)(ls, bufs, *at)
+
+    ref, losses = ls, []
+    for i in range(n):
+        ref, m = one(ref, i, jax.numpy.int32(g0 + i))
+        losses.append(np.asarray(m["critic_loss"]))
+    for x, y in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    assert np.all(np.asarray(counts["critic_loss"]) == n)
+    if n:
+        np.testing.assert_allclose(np.asarray(sums["critic_loss"]), np.sum(losses, 0), rtol=1e-4)
+        actor_steps = sum((g0 + i) % tr.config.agent.actor_stride == 0 for i in range(n))
+        expect = actor_steps if setup != "options" else 0
+        assert np.all(np.asarray(counts["actor_loss"]) == expect)

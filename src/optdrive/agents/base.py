@@ -47,9 +47,13 @@ def adam_step(tx: optax.GradientTransformation, params, grads, opt_state):
 
 
 def every(step, stride: int, fn, operand):
-    """fn(operand) where step % stride == 0, else operand (a real branch if step is unbatched)."""
+    """fn(operand) where step % stride == 0, else operand: decided at trace time when step
+    is a Python int (the training loop unrolls a stride period), else a real branch (step
+    unbatched)."""
     if stride == 1:
         return fn(operand)
+    if isinstance(step, int):
+        return fn(operand) if step % stride == 0 else operand
     return jax.lax.cond(step % stride == 0, fn, lambda x: x, operand)
 
 
@@ -69,10 +73,10 @@ def truncated_gaussian(key, mu, sigma):
     return jnp.where(sigma > 0, jnp.clip(mu + s * z, -1.0, 1.0), mu)
 
 
-def smoothed_target_action(key, mu_next, cfg: AgentConfig):
-    """TD3 target policy smoothing: clip(mu'(s') + clip(N(0, sigma_c^2), -c, c), -1, 1)."""
-    noise = cfg.target_noise * jax.random.normal(key, mu_next.shape)
-    noise = jnp.clip(noise, -cfg.target_noise_clip, cfg.target_noise_clip)
+def smoothed_target_action(normal, mu_next, cfg: AgentConfig):
+    """TD3 target policy smoothing: clip(mu'(s') + clip(sigma_c z, -c, c), -1, 1) for
+    standard-normal draws z = `normal` shaped like mu_next."""
+    noise = jnp.clip(cfg.target_noise * normal, -cfg.target_noise_clip, cfg.target_noise_clip)
     return jnp.clip(mu_next + noise, -1.0, 1.0)
 
 
@@ -109,9 +113,23 @@ class Learner:
         """Behaviour policy: (a_cont (C,), a_disc ()) for one observation (O,)."""
         raise NotImplementedError
 
-    def update(self, ls: LearnerState, batch: dict, key, step):
-        """One gradient step on a batch (leading axis B): (state, metrics dict)."""
+    def update_from_noise(self, ls: LearnerState, batch: dict, noise, step):
+        """One gradient step on a batch (leading axis B) given its random draws (from
+        `update_noise`): (state, metrics dict)."""
         raise NotImplementedError
+
+    def update_noise(self, key, lead: tuple, batch_size: int):
+        """The random draws of len(lead) gradient steps (leaves lead + (B, ...)). Drawn
+        for a whole episode at once: one RNG call instead of one per step (each threefry
+        call is a loop of its own on CPU)."""
+        if self.cont_dim == 0:
+            return {}
+        return {"target": jax.random.normal(key, (*lead, batch_size, self.cont_dim))}
+
+    def update(self, ls: LearnerState, batch: dict, key, step):
+        """One gradient step on a batch with its draws taken from `key`."""
+        n = jax.tree_util.tree_leaves(batch)[0].shape[0]
+        return self.update_from_noise(ls, batch, self.update_noise(key, (), n), step)
 
     # -- shared ---------------------------------------------------------------------------
     def init_actor_critic(self, key) -> LearnerState:

@@ -53,7 +53,7 @@ class OptionsDQN(Learner):
             q_online, q_target, b["next_mask"], b["reward"], b["terminated"], self.cfg.gamma
         )
 
-    def update(self, ls, b, key, step):
+    def update_from_noise(self, ls, b, noise, step):
         y = self.critic_target(ls, b)
 
         def loss(c):

@@ -52,9 +52,9 @@ class PDQN(Learner):
         q = self.critic.apply(first_twin(ls.critic), obs, v)
         return v, epsilon_greedy(k_o, q, mask, eps).astype(jnp.int32)
 
-    def critic_target(self, ls, b, key):
+    def critic_target(self, ls, b, noise):
         v_next = smoothed_target_action(
-            key, self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
+            noise["target"], self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
         )
         q_online = self.critic.apply(first_twin(ls.critic), b["next_obs"], v_next)
         q_target = apply_twins(self.critic, ls.critic_target, b["next_obs"], v_next)
@@ -67,8 +67,8 @@ class PDQN(Learner):
         smooth = smoothness(self.actor.apply(actor, b["next_obs"]), b["a_cont"])
         return hybrid_actor_objective(q, b["avail"]) + self.cfg.smooth_lambda * smooth
 
-    def update(self, ls, b, key, step):
-        y = self.critic_target(ls, b, key)
+    def update_from_noise(self, ls, b, noise, step):
+        y = self.critic_target(ls, b, noise)
 
         def loss(c):
             q = pick(apply_twins(self.critic, c, b["obs"], b["a_cont"]), b["a_disc"][None])

@@ -45,7 +45,16 @@ def add(buf: Replay, batch: dict) -> Replay:
     return Replay(data, ptr.astype(jnp.int32), jnp.minimum(buf.size + b, cap).astype(jnp.int32))
 
 
+def sample_indices(buf: Replay, key, shape) -> jnp.ndarray:
+    """Slots `shape` int32 drawn uniformly (with replacement) among the filled ones."""
+    return jax.random.randint(key, shape, 0, jnp.maximum(buf.size, 1))
+
+
+def take(buf: Replay, idx) -> dict:
+    """The transitions at slots `idx` (leading axes idx.shape)."""
+    return jax.tree_util.tree_map(lambda d: d[idx], buf.data)
+
+
 def sample(buf: Replay, key, batch_size: int) -> dict:
     """`batch_size` transitions drawn uniformly (with replacement) among the filled slots."""
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
-    return jax.tree_util.tree_map(lambda d: d[idx], buf.data)
+    return take(buf, sample_indices(buf, key, (batch_size,)))

@@ -44,9 +44,9 @@ class TD3(Learner):
         mu = self.actor.apply(ls.actor, obs)
         return truncated_gaussian(key, mu, sigma), jnp.zeros((), jnp.int32)
 
-    def critic_target(self, ls, b, key):
+    def critic_target(self, ls, b, noise):
         a_next = smoothed_target_action(
-            key, self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
+            noise["target"], self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg
         )
         q_next = apply_twins(self.critic, ls.critic_target, b["next_obs"], a_next)
         return td3_target(q_next, b["reward"], b["terminated"], self.cfg.gamma)
@@ -56,8 +56,8 @@ class TD3(Learner):
         smooth = smoothness(self.actor.apply(actor, b["next_obs"]), b["a_cont"])
         return -jnp.mean(q) + self.cfg.smooth_lambda * smooth
 
-    def update(self, ls, b, key, step):
-        y = self.critic_target(ls, b, key)
+    def update_from_noise(self, ls, b, noise, step):
+        y = self.critic_target(ls, b, noise)
 
         def loss(c):
             q = apply_twins(self.critic, c, b["obs"], b["a_cont"])

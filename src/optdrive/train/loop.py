@@ -15,6 +15,7 @@ when some seed collided: with the safety layer, never so far).
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -179,28 +180,7 @@ class Trainer:
 
         # gradient steps: one per environment step of this episode taken after the warm-up
         n_upd = jnp.clip(ts.env_steps + T - jnp.maximum(ts.env_steps, warmup), 0, T)
-        upd_keys = jax.vmap(lambda k: jax.random.split(k, T))(k_upd).swapaxes(0, 1)
-        B = c.agent.batch_size
-
-        def one_update(ls, buf, key, step):
-            k_s, k_u = jax.random.split(key)
-            batch = self.codec.decode(replay.sample(buf, k_s, B))
-            return learner.update(ls, batch, k_u, step)
-
-        def upd_body(i, carry):
-            ls, sums, counts = carry
-            ls, m = jax.vmap(one_update, (0, 0, 0, None))(
-                ls, buffers, upd_keys[i], ts.grad_steps + i
-            )
-            ok = {k: jnp.isfinite(v) for k, v in m.items()}  # actor_loss: NaN off-stride
-            sums = {k: sums[k] + jnp.where(ok[k], m[k], 0.0) for k in METRIC_KEYS}
-            counts = {k: counts[k] + ok[k] for k in METRIC_KEYS}
-            return ls, sums, counts
-
-        # a loop of n_upd iterations, not a scan over T with a branch: a branch per step
-        # copies the learner state in and out (measured: ~15 % of a gradient step)
-        zeros = {k: jnp.zeros((c.seeds,), jnp.float32) for k in METRIC_KEYS}
-        ls, sums, counts = jax.lax.fori_loop(0, n_upd, upd_body, (ls, zeros, zeros))
+        ls, sums, counts = self._updates(ls, buffers, k_upd, ts.grad_steps, n_upd)
         losses = {k: sums[k] / jnp.where(counts[k] > 0, counts[k], jnp.nan) for k in METRIC_KEYS}
         metrics = {
             "return": jnp.sum(stats["reward"], 0),
@@ -216,6 +196,55 @@ class Trainer:
             ts.episode + 1,
         )
         return new, metrics
+
+    def _updates(self, ls, buffers, key, g0, n):
+        """`n` (<= T) gradient steps of every seed from global step `g0`: (ls, metric sums,
+        metric counts).
+
+        All random draws of the episode's steps (replay indices, target noise) are made up
+        front, one RNG call per seed. The steps run as a loop over whole stride periods
+        (L = lcm of the actor and target strides) whose body unrolls the L steps with the
+        stride conditions decided at trace time (no branch, no state copied in and out of
+        one), between a prologue and an epilogue of single steps with real branches that
+        align the periods to g0 + i = 0 mod L.
+        """
+        c, learner = self.config, self.learner
+        T, B = c.episode_steps, c.agent.batch_size
+        L = math.lcm(c.agent.actor_stride, c.agent.target_stride)
+        k_idx, k_noise = jax.vmap(jax.random.split, out_axes=1)(key)
+        idx = jax.vmap(lambda b, k: replay.sample_indices(b, k, (T, B)))(buffers, k_idx)
+        noise = jax.vmap(lambda k: learner.update_noise(k, (T,), B))(k_noise)  # (R, T, ...)
+
+        def one_update(ls, buf, idx, noise, step):
+            batch = self.codec.decode(replay.take(buf, idx))
+            return learner.update_from_noise(ls, batch, noise, step)
+
+        def step_at(i, step, carry):
+            """Update i of this episode (its draws), at global step `step`."""
+            ls, sums, counts = carry
+            at_i = jax.tree_util.tree_map(lambda x: x[:, i], (idx, noise))
+            ls, m = jax.vmap(one_update, (0, 0, 0, 0, None))(ls, buffers, *at_i, step)
+            ok = {k: jnp.isfinite(v) for k, v in m.items()}  # actor_loss: NaN off-stride
+            sums = {k: sums[k] + jnp.where(ok[k], m[k], 0.0) for k in METRIC_KEYS}
+            counts = {k: counts[k] + ok[k] for k in METRIC_KEYS}
+            return ls, sums, counts
+
+        def single(i, carry):
+            return step_at(i, g0 + i, carry)
+
+        pre = jnp.minimum((L - g0 % L) % L, n)
+        periods = (n - pre) // L
+
+        def period(p, carry):
+            i0 = pre + p * L
+            for j in range(L):  # g0 + i0 + j = j mod L: static stride conditions
+                carry = step_at(i0 + j, j, carry)
+            return carry
+
+        zeros = {k: jnp.zeros((c.seeds,), jnp.float32) for k in METRIC_KEYS}
+        carry = jax.lax.fori_loop(0, pre, single, (ls, zeros, zeros))
+        carry = jax.lax.fori_loop(0, periods, period, carry)
+        return jax.lax.fori_loop(pre + periods * L, n, single, carry)
 
     # -- evaluation -----------------------------------------------------------------------
     def _evaluate(self, learner_states, key, policy: str = "greedy"):
