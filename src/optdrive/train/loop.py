@@ -4,11 +4,13 @@ One episode is one jitted call, vmapped over the R seeds:
   1. a `lax.scan` over T environment steps: the behaviour policy (uniformly random open
      choices during the warm-up, then epsilon-greedy / truncated Gaussian) acts through
      the hierarchy, and the transitions go to each seed's replay buffer;
-  2. a `lax.scan` over as many gradient steps (none before the warm-up has passed).
+  2. as many gradient steps (none before the warm-up has passed), their random draws made
+     up front and their stride conditions static within unrolled stride periods
+     (`Trainer._updates`).
 Evaluation (E greedy episodes per seed, vmapped) is a second jitted program. The Python
 outer loop over episodes only dispatches, logs and checkpoints (see `train.run`).
-Step counters are unbatched scalars, so the warm-up and stride conditions are real
-branches, not selects. A seed whose ego collides is reset in place (a branch taken only
+Step counters are unbatched scalars, so the warm-up condition (and the stride conditions
+outside whole periods) are real branches, not selects. A seed whose ego collides is reset in place (a branch taken only
 when some seed collided: with the safety layer, never so far).
 """
 
