@@ -1,5 +1,7 @@
 """Safety bounds against a NumPy reference and the braking criterion; sigma_pwl."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,14 +55,20 @@ def reference_bounds(state):
         gap = abs(ds) - (le + x.length[j]) / 2
         half_w = (we + x.width[j]) / 2 + P.margin_d
         ahead = ds >= 0
+        vf, vl = (ve, x.v[j]) if ahead else (x.v[j], ve)
+        fails = min(gap, gap + (vl**2 - vf**2) / (2 * b)) < xs
         if abs(x.d[j] - de) < half_w:
             if ahead:
                 v_hi = min(v_hi, np.sqrt(max(0, 2 * b * (gap - xs) + x.v[j] ** 2)))
             else:
                 v_lo = max(v_lo, np.sqrt(max(0, x.v[j] ** 2 - 2 * b * (gap - xs))))
+            if fails:  # inside its band: no lateral move towards it
+                if x.d[j] > de:
+                    d_hi = min(d_hi, max(x.d[j] - half_w, de))
+                else:
+                    d_lo = max(d_lo, min(x.d[j] + half_w, de))
             continue
-        vf, vl = (ve, x.v[j]) if ahead else (x.v[j], ve)
-        if min(gap, gap + (vl**2 - vf**2) / (2 * b)) < xs:
+        if fails:
             if x.d[j] > de:
                 d_hi = min(d_hi, x.d[j] - half_w)
             else:
@@ -118,3 +126,82 @@ def test_sigma_pwl_maps_ends_and_reference():
     x = jnp.linspace(-1, 1, 41)
     np.testing.assert_allclose(sigma_pwl_inv(sigma_pwl(x, lo, hi), lo, hi), x, atol=1e-5)
     assert float(sigma_pwl_inv(jnp.array(9.0), lo, hi)) == 1.0
+
+
+def _pair(d_other, gap_s, v_ego=36.0, v_other=28.0):
+    """The ego and one vehicle ahead at `gap_s` (m, centre to centre) and offset d_other."""
+    n = 2
+    arrays = (
+        np.array([120.0, 120.0 + gap_s]),
+        np.array([3.8, d_other]),
+        np.array([v_ego, v_other]),
+        np.full(n, 4.6),
+        np.full(n, 1.9),
+        np.ones(n, bool),
+        np.ones(n, np.int32),
+        np.full(n, 30.0),
+        np.zeros(n, np.int32),
+    )
+    return make_state(ROAD, *(np.asarray(x) for x in arrays))
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+def test_ego_inside_a_band_may_move_away_but_not_towards(side):
+    """Tracking errors can take the ego a little past a lateral bound, into the band of a
+    vehicle with which the braking criterion fails: the bounds then keep it from moving
+    further towards that vehicle (they used to open that direction, as the vehicle no
+    longer counted as a lateral obstacle) while speed is bounded as behind a leader."""
+    half_w = 1.9 + P.margin_d
+    inside = _pair(3.8 + side * (half_w - 0.01), gap_s=5.0)
+    dv_lo, dv_hi, dd_lo, dd_hi = np.asarray(_bounds(inside))
+    towards, away = (dd_hi, dd_lo) if side > 0 else (-dd_lo, -dd_hi)
+    assert towards == pytest.approx(0.0, abs=1e-6) and away < -0.5
+    assert dv_hi < 0  # the criterion with it fails: brake
+    np.testing.assert_allclose([dv_lo, dv_hi, dd_lo, dd_hi], reference_bounds(inside), atol=2e-3)
+    # just outside the band it is an ordinary lateral obstacle: the bound stops at its band
+    outside = _pair(3.8 + side * (half_w + 0.01), gap_s=5.0)
+    _, _, dd_lo, dd_hi = np.asarray(_bounds(outside))
+    assert (dd_hi if side > 0 else -dd_lo) == pytest.approx(0.01, abs=1e-5)
+    # far enough ahead the criterion holds and nothing bounds the lateral move
+    far = _pair(3.8 + side * (half_w - 0.01), gap_s=80.0)
+    _, _, dd_lo, dd_hi = np.asarray(_bounds(far))
+    assert (dd_hi if side > 0 else -dd_lo) > 1.0
+
+
+def _intrusion_case():
+    """The recorded state (quick budget's road and traffic) and a jitted rollout of it."""
+    from optdrive.experiments.config import budget_sweep
+    from optdrive.sim.env import Env
+    from optdrive.sim.state import SimState
+
+    cfg = budget_sweep("quick").train
+    params = EnvParams(density_min=cfg.density_min, density_max=cfg.density_max)
+    env = Env(cfg.sim_config(), params)
+    with np.load(Path(__file__).parent / "data" / "intrusion_state.npz") as f:
+        state = env.with_bounds(SimState(**{k: jnp.asarray(f[k]) for k in f.files}), params)
+
+    @jax.jit
+    def collides(actions, key):
+        def body(st, xs):
+            a, k = xs
+            _, st, _, term, _, _ = env.step_env(k, st, a, params)
+            return st, term
+
+        keys = jax.random.split(key, actions.shape[0])
+        return jnp.any(jax.lax.scan(body, state, (actions, keys))[1])
+
+    return collides
+
+
+_INTRUSION = _intrusion_case()
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_no_collision_after_a_tracking_error_at_a_curve_entry(seed):
+    """Regression (found in training, continuous setup): the ego overtaking a slower car on
+    its right, 2 cm outside that car's band, enters a curve within a step; the controller's
+    tracking error took it past its lateral bound and, with the band's vehicle no longer a
+    lateral obstacle, the learner's next steer to the right hit it. Any actions now: safe."""
+    actions = jax.random.uniform(jax.random.PRNGKey(seed), (30, 2), minval=-1.0, maxval=1.0)
+    assert not bool(_INTRUSION(actions, jax.random.PRNGKey(seed + 1)))

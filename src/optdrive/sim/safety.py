@@ -46,7 +46,8 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float):
       overlapping leader, and with a stationary lane-wide obstacle at d_max (occlusion).
     - dv_lo: the ego as leader of every visible, laterally overlapping follower.
     - dd_lo, dd_hi: the lateral interval free of non-overlapping vehicles with which the
-      criterion fails (side by side included), and inside the road edges.
+      criterion fails (side by side included), inside the road edges, and not towards an
+      overlapping vehicle with which it fails.
     Margins margin_v and margin_d shrink every bound; infeasible pairs collapse onto the
     value nearest to "keep" inside [hi, lo] (the leader has priority for speed).
     """
@@ -83,6 +84,17 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float):
     left = state.d > de
     d_hi = jnp.min(jnp.where(block & left, state.d - half_w, BIG))
     d_lo = jnp.max(jnp.where(block & ~left, state.d + half_w, -BIG))
+    # A laterally overlapping vehicle with which the criterion fails: the ego is inside its
+    # band (a tracking error took it past a lateral bound, e.g. where the curvature changes
+    # within a step) or it cut in. Speed is bounded above; laterally the ego may move away
+    # but not towards it, else the bounds would open the very direction it came from.
+    intruded = visible & overlap & ~crit
+    d_hi = jnp.minimum(
+        d_hi, jnp.min(jnp.where(intruded & left, jnp.maximum(state.d - half_w, de), BIG))
+    )
+    d_lo = jnp.maximum(
+        d_lo, jnp.max(jnp.where(intruded & ~left, jnp.minimum(state.d + half_w, de), -BIG))
+    )
     d_hi = jnp.minimum(d_hi, road.width - 0.5 * we - params.margin_d)
     d_lo = jnp.maximum(d_lo, 0.5 * we + params.margin_d)
     dd_hi, dd_lo = d_hi - de, d_lo - de
