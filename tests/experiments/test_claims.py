@@ -101,3 +101,14 @@ def test_convergence_step_of_a_step_curve():
     # the EMA of a step: first within 10 % of the rise of its late level
     y = C.convergence_step(steps, [curve], alpha=1.0)
     assert y == 4e4
+
+
+def test_convergence_step_does_not_depend_on_the_evaluation_interval():
+    """A curve rising to its plateau by 2e5 steps converges at about 2e5 steps whether it
+    is evaluated every 5e4 or every 1e4 steps (an EMA over evaluations would date it by
+    the interval instead)."""
+    for every in (1e4, 5e4):
+        steps = np.arange(0, 4e5 + 1, every)
+        curve = np.minimum(steps / 2e5, 1.0) + 0.01 * np.sin(steps)
+        assert 1.5e5 <= C.convergence_step(steps, [curve, curve]) <= 2e5
+

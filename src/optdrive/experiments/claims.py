@@ -2,9 +2,11 @@
 
 Each check reads the report's data (`report.collect`) and returns one row
 {claim, measured, verdict}. The thresholds that turn the paper's words into tests:
-  converged: the EMA (0.1) of the mean evaluation curve first comes within 10 % of its
-    total rise of its level over the last third of training; "about 2e5" is <= 3e5, and
-    the budget must reach 3e5 steps per seed to tell;
+  converged: the mean evaluation curve over seeds first comes within 10 % of its total
+    rise of its level over the last third of training; "about 2e5" is <= 3e5, and the
+    budget must reach 3e5 steps per seed to tell. Not the EMA (0.1) of the figures: its
+    lag is ~1/alpha evaluations, so it would date convergence by the evaluation interval
+    (with the paper's every 10 episodes, ~5e5 steps late);
   "about 5 s with little spread, no overshoot": mean in [4, 6] s, std <= 0.5 s, largest
     overshoot <= 0.1 m, for every option setup; "more variable": the continuous setup's std
     of lane-change times above every option setup's;
@@ -24,8 +26,9 @@ def _row(claim, measured, verdict):
     return {"claim": claim, "measured": measured, "verdict": verdict}
 
 
-def convergence_step(env_steps, curves, alpha: float = 0.1) -> float:
-    """First step at which the smoothed mean curve is within 10 % of its rise of its level."""
+def convergence_step(env_steps, curves, alpha: float = 1.0) -> float:
+    """First step at which the mean curve (EMA-smoothed if alpha < 1) is within 10 % of its
+    rise of its level over the last third."""
     from optdrive.experiments.metrics import ema
 
     y = ema(np.mean(np.asarray(curves, np.float64), axis=0), alpha)

@@ -10,8 +10,8 @@ One episode is one jitted call, vmapped over the R seeds:
 Evaluation (E greedy episodes per seed, vmapped) is a second jitted program. The Python
 outer loop over episodes only dispatches, logs and checkpoints (see `train.run`).
 Step counters are unbatched scalars, so the warm-up condition (and the stride conditions
-outside whole periods) are real branches, not selects. A seed whose ego collides is reset in place (a branch taken only
-when some seed collided: with the safety layer, never so far).
+outside whole periods) are real branches, not selects. A seed whose ego collides is reset
+in place (a branch taken only when some seed collided: with the safety layer, never so far).
 """
 
 from __future__ import annotations
