@@ -111,4 +111,3 @@ def test_convergence_step_does_not_depend_on_the_evaluation_interval():
         steps = np.arange(0, 4e5 + 1, every)
         curve = np.minimum(steps / 2e5, 1.0) + 0.01 * np.sin(steps)
         assert 1.5e5 <= C.convergence_step(steps, [curve, curve]) <= 2e5
-
