@@ -60,3 +60,31 @@ def test_network_shapes_and_twins_differ():
     assert mu.shape == (7, 2) and np.all(np.abs(np.asarray(mu)) <= 1.0)
     sizes = [x.shape for x in jax.tree_util.tree_leaves(actor.init(key, obs))]
     assert (66, 32) in sizes and (32, 16) in sizes and (16, 8) in sizes and (8, 2) in sizes
+
+
+def test_dense_dot_values_and_gradients_equal_the_plain_matmul():
+    """The custom weight gradient (transposed input, plain matmul) is x^T g, and the
+    input gradient g w^T, under vmap too (the seeds axis of training)."""
+    import jax
+    import jax.numpy as jnp
+
+    from optdrive.agents.networks import dense_dot
+
+    rng = np.random.default_rng(3)
+    x = jnp.asarray(rng.normal(size=(5, 64, 67)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(5, 67, 32)), jnp.float32)
+
+    def loss(dot):  # as flax's Dense calls it
+        return lambda x, w: jnp.sum(jnp.tanh(dot(x, w, (((x.ndim - 1,), (0,)), ((), ())))) ** 2)
+
+    np.testing.assert_allclose(dense_dot(x[0], w[0], (((1,), (0,)), ((), ()))), x[0] @ w[0])
+    ours = jax.vmap(jax.grad(loss(dense_dot), argnums=(0, 1)))(x, w)
+    ref = jax.vmap(jax.grad(loss(jax.lax.dot_general), argnums=(0, 1)))(x, w)
+    for a, b in zip(ours, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=2e-5, atol=2e-5)
+    # one observation (acting): a 1-D input
+    g1 = jax.grad(loss(dense_dot), argnums=1)(x[0, 0], w[0])
+    g1_ref = jax.grad(loss(jax.lax.dot_general), argnums=1)(x[0, 0], w[0])
+    np.testing.assert_allclose(g1, g1_ref, rtol=2e-5, atol=2e-5)
+    with pytest.raises(ValueError, match="dimension_numbers"):
+        dense_dot(x[0], w[0], (((0,), (0,)), ((), ())))

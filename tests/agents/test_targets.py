@@ -8,6 +8,7 @@ from optdrive.agents.targets import (
     clipped_double_option_target,
     hybrid_actor_objective,
     masked_argmax,
+    pick,
     smoothness,
     td3_target,
 )
@@ -24,6 +25,27 @@ def test_masked_argmax_never_picks_a_closed_option():
     assert mask[np.arange(500), idx].all()
     ref = np.argmax(np.where(mask, q, -np.inf), axis=1)
     np.testing.assert_array_equal(idx, ref)
+
+
+def test_masked_argmax_takes_the_first_of_tied_maxima():
+    q = RNG.integers(0, 3, size=(500, 16)).astype(np.float32)  # many ties
+    mask = RNG.uniform(size=(500, 16)) < 0.5
+    mask[:3] = False  # no open choice: index 0, as argmax gives
+    idx = np.asarray(masked_argmax(jnp.asarray(q), jnp.asarray(mask)))
+    np.testing.assert_array_equal(idx, np.argmax(np.where(mask, q, -1e9), axis=1))
+    assert idx.dtype == np.int32
+
+
+def test_pick_and_its_gradient_equal_indexing():
+    import jax
+
+    q = jnp.asarray(RNG.normal(size=(2, 64, 4)), jnp.float32)
+    idx = jnp.asarray(RNG.integers(0, 4, size=(64,)))
+    np.testing.assert_array_equal(pick(q, idx[None]), np.asarray(q)[:, np.arange(64), idx])
+    w = jnp.asarray(RNG.normal(size=(2, 64)), jnp.float32)
+    g = jax.grad(lambda q: jnp.sum(w * pick(q, idx[None])))(q)
+    ref = jax.grad(lambda q: jnp.sum(w * jnp.take_along_axis(q, idx[None, :, None], -1)[..., 0]))
+    np.testing.assert_array_equal(g, ref(q))
 
 
 def algorithm1_reference(q1, qt, avail_next, terminates, o0, r, term):

@@ -2,11 +2,13 @@
 own random master and its untrained self by margins a learner that does not learn (or
 learns the wrong sign) does not reach.
 
-Budget: the quick reproduction's, with 2 seeds x 30 episodes x 1000 steps; the paper's
+Budget: the quick reproduction's, with 4 seeds x 30 episodes x 1000 steps; the paper's
 gamma = 0.99 and tau = 1e-3 need ~1e5 steps to move, so it uses gamma 0.95, tau 0.05 and
 learning rates 1e-3.
 Scores are mean rewards per step (1 is the best), averaged over 8 evaluation episodes of
-500 steps, 2 seeds and the evaluations in the last third of training.
+500 steps, 4 seeds and the evaluations in the last third of training; the random master
+and the untrained learner are scored on the same episodes as the learned policy (a paired
+comparison: the episodes' difficulty varies more than the policies do).
 """
 
 import jax
@@ -18,30 +20,34 @@ from optdrive.train import make_train
 
 MARGIN_RANDOM = 0.04
 MARGIN_UNTRAINED = 0.02
+SEEDS = 4
 
 
 def budget(setup):
-    """The quick reproduction budget's training protocol, with 2 seeds."""
-    return budget_sweep("quick").train.replace(setup=setup, seeds=2)
+    """The quick reproduction budget's training protocol, with SEEDS seeds."""
+    return budget_sweep("quick").train.replace(setup=setup, seeds=SEEDS)
 
 
 @pytest.mark.parametrize("setup", ["continuous", "options", "combined", "hybrid"])
 def test_learns_beyond_random_and_untrained(setup):
     tr = make_train(budget(setup))
     key = jax.random.PRNGKey(0)
-    evals = {}
+    untrained_ls = tr.init(key).seeds.learner
+    scores = {"learned": [], "random": [], "untrained": []}
+
+    def score(m):
+        return float(np.mean(m["reward_mean"]))
 
     def record(kind, ts, m, n):
-        if kind == "eval":
-            evals[n] = float(np.mean(m["reward_mean"]))
-            assert int(np.sum(m["collisions"])) == 0, f"collision in evaluation {n}"
-        else:
-            assert int(np.sum(m["collisions"])) == 0, f"collision in training episode {n}"
+        assert int(np.sum(m["collisions"])) == 0, f"collision in {kind} {n}"
+        if kind == "eval" and n >= 20:  # paired: all three on this evaluation's episodes
+            k = tr.eval_key(key, n)
+            scores["learned"].append(score(m))
+            scores["random"].append(score(tr.evaluate(ts.seeds.learner, k, policy="random")))
+            scores["untrained"].append(score(tr.evaluate(untrained_ls, k)))
 
-    ts, _ = tr(key, callback=record)
-    rnd = tr.evaluate(ts.seeds.learner, tr.eval_key(key, tr.config.episodes), policy="random")
-    random_score = float(np.mean(rnd["reward_mean"]))
-    learned = float(np.mean([v for n, v in evals.items() if n >= 20]))
-    print(f"{setup}: learned {learned:.3f} random {random_score:.3f} untrained {evals[0]:.3f}")
+    tr(key, callback=record)
+    learned, random_score, untrained = (float(np.mean(v)) for v in scores.values())
+    print(f"{setup}: learned {learned:.3f} random {random_score:.3f} untrained {untrained:.3f}")
     assert learned >= random_score + MARGIN_RANDOM, (learned, random_score)
-    assert learned >= evals[0] + MARGIN_UNTRAINED, (learned, evals[0])
+    assert learned >= untrained + MARGIN_UNTRAINED, (learned, untrained)

@@ -6,6 +6,8 @@
   option, hidden 64 x 32 (P-DQN).
 - `Actor`: mu(s) in [-1, 1]^k (tanh), hidden 32 x 16 x 8.
 Twin critics are two parameter sets of one module (`init_twins`, `apply_twins`).
+Every Dense layer multiplies through `dense_dot`, whose weight gradient is computed in a
+form XLA:CPU runs fast (see there).
 """
 
 from __future__ import annotations
@@ -20,6 +22,38 @@ CRITIC_HIDDEN = (64, 32)
 ACTOR_HIDDEN = (32, 16, 8)
 
 
+@jax.custom_vjp
+def _matmul(x, w):
+    return x @ w
+
+
+def _matmul_fwd(x, w):
+    return x @ w, (x, w)
+
+
+def _matmul_bwd(res, g):
+    # The weight gradient x^T g contracts the batch rows of both operands; XLA:CPU sends
+    # that "transposed-lhs" dot to a slow generic kernel (2-5x slower than a plain matmul
+    # on these small layers). Transposing x first, behind a barrier that stops XLA from
+    # folding the transpose back into the dot, makes it a plain matmul.
+    x, w = res
+    x2, g2 = x.reshape(-1, x.shape[-1]), g.reshape(-1, g.shape[-1])
+    xt = jax.lax.optimization_barrier(x2.T)
+    return g @ w.T, xt @ g2
+
+
+_matmul.defvjp(_matmul_fwd, _matmul_bwd)
+
+
+def dense_dot(lhs, rhs, dimension_numbers, precision=None, preferred_element_type=None):
+    """`lax.dot_general` of a Dense layer, (..., I) x (I, N) -> (..., N), with the weight
+    gradient computed as a plain matmul (`_matmul_bwd`). Same values as the default."""
+    (lc, rc), (lb, rb) = dimension_numbers
+    if lc != (lhs.ndim - 1,) or rc != (0,) or lb or rb:
+        raise ValueError(f"dense_dot: unsupported dimension_numbers {dimension_numbers}")
+    return _matmul(lhs, rhs)
+
+
 class MLP(nn.Module):
     """ReLU hidden layers, linear output layer of size `out`."""
 
@@ -29,8 +63,8 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x):
         for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
-        return nn.Dense(self.out)(x)
+            x = nn.relu(nn.Dense(h, dot_general=dense_dot)(x))
+        return nn.Dense(self.out, dot_general=dense_dot)(x)
 
 
 class Critic(nn.Module):

@@ -14,13 +14,27 @@ NEG = -1e9
 
 
 def masked_argmax(q, mask):
-    """Index of the largest q (..., n) among mask (..., n) True entries (first on ties)."""
-    return jnp.argmax(jnp.where(mask, q, NEG), axis=-1)
+    """Index of the largest q (..., n) among mask (..., n) True entries (first on ties;
+    0 where no entry is True).
+
+    As the least index attaining the masked maximum: two max-reductions instead of
+    `argmax`, whose variadic reduction XLA:CPU runs several times slower.
+    """
+    qm = jnp.where(mask, q, NEG)
+    n = q.shape[-1]
+    iota = jnp.arange(n, dtype=jnp.int32)
+    hit = qm == jnp.max(qm, axis=-1, keepdims=True)
+    return (n - 1 - jnp.max(jnp.where(hit, n - 1 - iota, -1), axis=-1)).astype(jnp.int32)
 
 
 def pick(q, idx):
-    """q[..., idx] for q (..., n) and integer idx (...,)."""
-    return jnp.take_along_axis(q, idx[..., None], axis=-1)[..., 0]
+    """q[..., idx] for q (..., n) and integer idx (...,).
+
+    A one-hot multiply-sum rather than a gather: its gradient is elementwise, where a
+    gather's is a scatter-add (slow on CPU). Exact: the other terms are 0 * q (q finite).
+    """
+    hot = jnp.arange(q.shape[-1]) == idx[..., None]
+    return jnp.sum(jnp.where(hot, q, 0.0), axis=-1)
 
 
 def clipped_double_option_target(
