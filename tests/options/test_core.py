@@ -118,3 +118,47 @@ def test_target_is_constant_across_the_lane_marking():
     for d in (2.0, 3.0, 3.59, 3.61, 4.5, 5.3):
         st = status_of([{"s": 0.0, "d": d, "v": 25.0}, FAR])
         assert st.d_t[LL] == pytest.approx(5.4, abs=1e-4)
+
+
+def _safe_reference(road, params, oparams, state, v_t, d_t, d_max):
+    """Safe as defined: new bounds at every interpolated state of every option."""
+    from optdrive.sim.safety import ego_bounds
+
+    lam = np.linspace(0.0, 1.0, oparams.n_interp)
+    out = []
+    for o in range(core.N_OPTIONS):
+        ok = True
+        for la in lam:
+            v = state.v[0] + la * (v_t[o] - state.v[0])
+            d = state.d[0] + la * (d_t[o] - state.d[0])
+            moved = state.replace(v=state.v.at[0].set(v), d=state.d.at[0].set(d))
+            lo_v, hi_v, lo_d, hi_d = (float(x) for x in ego_bounds(road, params, moved, d_max))
+            ok &= lo_v - 1e-4 <= float(v_t[o] - v) <= hi_v + 1e-4
+            ok &= lo_d - 1e-4 <= float(d_t[o] - d) <= hi_d + 1e-4
+        out.append(ok)
+    return np.array(out)
+
+
+def test_safe_reuses_cached_bounds_exactly_and_checks_only_the_options_asked_for():
+    """On states of a dense curved road: Safe of every option equals the definition (every
+    interpolated state's bounds recomputed); asked for a subset, the subset is unchanged
+    and the rest read unsafe."""
+    env = optdrive.make(config=SimConfig(n_vehicles=50))
+    p = env.default_params.replace(density_min=10.0, density_max=10.0)
+    step = jax.jit(env.step)
+    hits = 0
+    for k in range(6):
+        key = jax.random.PRNGKey(k)
+        obs, st = env.reset(key, p)
+        for t in range(8 * k):
+            action = jax.random.uniform(jax.random.fold_in(key, t), (2,), minval=-1, maxval=1)
+            obs, st, *_ = step(jax.random.fold_in(key, 100 + t), st, action, p)
+        v_t, d_t = core.targets(env.road, OP, st)
+        full = np.asarray(core.safe(env.road, p, OP, st, v_t, d_t, env.config.d_max))
+        ref = _safe_reference(env.road, p, OP, st, v_t, d_t, env.config.d_max)
+        np.testing.assert_array_equal(full, ref)
+        lat = np.asarray(core.safe(env.road, p, OP, st, v_t, d_t, env.config.d_max, (M, LL, LR)))
+        np.testing.assert_array_equal(lat[[M, LL, LR]], full[[M, LL, LR]])
+        assert not lat[[E, VD, VI]].any()
+        hits += int((~full[1:]).any())
+    assert hits > 0  # some option was unsafe somewhere: the comparison has teeth

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from optdrive.sim.road import Road
@@ -88,27 +89,48 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
     return v_t, d_t
 
 
-def safe(road: Road, params, oparams: OptionParams, state: SimState, v_t, d_t, d_max: float):
-    """Safe[s; v_T, d_T] for target pairs (K,): (K,) bool.
+MOVING = (VD, VI, LL, LR)  # options whose target state differs from the current one
+
+
+def safe(
+    road: Road,
+    params,
+    oparams: OptionParams,
+    state: SimState,
+    v_t,
+    d_t,
+    d_max: float,
+    options: tuple[int, ...] = tuple(range(N_OPTIONS)),
+):
+    """Safe[s; v_T, d_T] of the six options' target pairs (6,): (6,) bool.
 
     At each of n_interp states between now (lambda = 0) and the target state (lambda = 1),
     with the ego at (v + lambda (v_T - v), d + lambda (d_T - d)), the remaining change to the
     targets must lie inside that state's bounds. lambda = 0 is the paper's definition.
+    Only `options` (static ids) are checked; the others are reported unsafe. The bounds at
+    lambda = 0 are the state's cached ones (`state.bounds`, fresh after every step and
+    reset), and so are those of every lambda for options whose target is the current state
+    (e, m): new bounds are computed only for the moving options among `options`.
     """
     lam = jnp.linspace(0.0, 1.0, oparams.n_interp)
     v0, d0 = state.v[0], state.d[0]
-    vl = v0 + lam[None, :] * (v_t[:, None] - v0)  # (K, I)
+    vl = v0 + lam[None, :] * (v_t[:, None] - v0)  # (6, I)
     dl = d0 + lam[None, :] * (d_t[:, None] - d0)
 
     def bounds_at(v, d):
         moved = state.replace(v=state.v.at[0].set(v), d=state.d.at[0].set(d))
         return jnp.stack(ego_bounds(road, params, moved, d_max))
 
-    b = jax.vmap(jax.vmap(bounds_at))(vl, dl)  # (K, I, 4)
+    b = jnp.broadcast_to(state.bounds, (N_OPTIONS, oparams.n_interp, 4))
+    moving = np.array([o for o in options if o in MOVING], np.int32)
+    if moving.size and oparams.n_interp > 1:
+        bm = jax.vmap(jax.vmap(bounds_at))(vl[moving, 1:], dl[moving, 1:])  # (K, I-1, 4)
+        b = b.at[moving, 1:].set(bm)
     tol = 1e-4
     ok_v = (v_t[:, None] - vl >= b[..., 0] - tol) & (v_t[:, None] - vl <= b[..., 1] + tol)
     ok_d = (d_t[:, None] - dl >= b[..., 2] - tol) & (d_t[:, None] - dl <= b[..., 3] + tol)
-    return jnp.all(ok_v & ok_d, axis=1)
+    checked = np.isin(np.arange(N_OPTIONS), np.array(options, np.int32))
+    return jnp.all(ok_v & ok_d, axis=1) & checked
 
 
 @struct.dataclass
@@ -123,10 +145,22 @@ class OptionStatus:
     reason: jnp.ndarray  # (6,) int32 why o would end here (CONTINUES if it would not)
 
 
-def status(road: Road, params, oparams: OptionParams, state: SimState, d_max: float):
-    """Targets, Safe, initiation and termination of all six options in `state`."""
+def status(
+    road: Road,
+    params,
+    oparams: OptionParams,
+    state: SimState,
+    d_max: float,
+    options: tuple[int, ...] = tuple(range(N_OPTIONS)),
+):
+    """Targets, Safe, initiation and termination of the six options in `state`.
+
+    Safe is evaluated for `options` (static ids; default all): the others are reported
+    unsafe, hence unavailable (the emergency option is always available). A mode that
+    never uses an option need not pay for its check (see `HierarchicalEnv`).
+    """
     v_t, d_t = targets(road, oparams, state)
-    ok = safe(road, params, oparams, state, v_t, d_t, d_max)
+    ok = safe(road, params, oparams, state, v_t, d_t, d_max, options)
     ok = ok.at[E].set(True)  # the emergency option is always available
     v, d = state.v[0], state.d[0]
     reached_v = jnp.abs(v_t - v) < oparams.eps_v

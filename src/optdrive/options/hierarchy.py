@@ -29,6 +29,13 @@ MODES = ("continuous", "options", "combined", "hybrid")
 # host device count before that)
 _LONG = np.array(LONGITUDINAL, np.int32)
 _LAT = np.array(LATERAL, np.int32)
+# options each mode can choose: Safe is evaluated for these only
+_USED = {
+    "continuous": (),
+    "options": tuple(range(core.N_OPTIONS)),
+    "combined": tuple(range(core.N_OPTIONS)),
+    "hybrid": LATERAL,
+}
 
 
 @struct.dataclass
@@ -58,7 +65,11 @@ class HierarchicalEnv:
         return self.env.default_params
 
     def _status(self, sim: SimState, params) -> OptionStatus:
-        return status(self.env.road, params, self.oparams, sim, self.env.config.d_max)
+        """Status of the options this mode can choose (Safe of the others is not
+        evaluated: they read unavailable; continuous mode uses none)."""
+        return status(
+            self.env.road, params, self.oparams, sim, self.env.config.d_max, _USED[self.mode]
+        )
 
     # ---- masks --------------------------------------------------------------------------
     def _direction_mask(self, st: OptionStatus, prev, choices):
