@@ -81,12 +81,10 @@ def test_stride_unrolled_updates_equal_one_step_at_a_time(setup, g0, n):
     got, sums, counts = jax.jit(tr._updates)(ls, bufs, key, jax.numpy.int32(g0), n)
 
     # the reference: the same draws, one jitted step at a time, step index traced
-    T, B, L = tr.config.episode_steps, tr.config.agent.batch_size, tr.learner
-    k_idx, k_noise = jax.vmap(jax.random.split, out_axes=1)(key)
     from optdrive.agents import replay
 
-    idx = jax.vmap(lambda b, k: replay.sample_indices(b, k, (T, B)))(bufs, k_idx)
-    noise = jax.vmap(lambda k: L.update_noise(k, (T,), B))(k_noise)
+    L = tr.learner
+    idx, noise = tr.update_draws(bufs, key)
 
     @jax.jit
     def one(ls, i, step):

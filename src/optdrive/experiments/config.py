@@ -149,8 +149,9 @@ def _paper() -> Sweep:
 
 
 def _tiny() -> Sweep:
-    """A smoke test of the whole pipeline (about a minute; it learns nothing)."""
-    train = TrainConfig(
+    """A smoke test of the whole pipeline (about a minute; it learns nothing): the quick
+    budget's traffic, tiny sizes and the paper's agent with small batches."""
+    train = _quick().train.replace(
         seeds=2,
         episodes=3,
         episode_steps=40,
@@ -160,9 +161,6 @@ def _tiny() -> Sweep:
         eval_episodes=2,
         eval_steps=20,
         checkpoint_every=1,
-        n_vehicles=20,
-        density_min=2.0,
-        density_max=3.0,
         agent=AgentConfig(batch_size=16),
     )
     return Sweep(

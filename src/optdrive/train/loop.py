@@ -199,6 +199,15 @@ class Trainer:
         )
         return new, metrics
 
+    def update_draws(self, buffers, key):
+        """The random draws of an episode's T gradient steps per seed, from keys (R, 2):
+        replay indices (R, T, B) and the learner's noise (leaves (R, T, B, ...))."""
+        T, B = self.config.episode_steps, self.config.agent.batch_size
+        k_idx, k_noise = jax.vmap(jax.random.split, out_axes=1)(key)
+        idx = jax.vmap(lambda b, k: replay.sample_indices(b, k, (T, B)))(buffers, k_idx)
+        noise = jax.vmap(lambda k: self.learner.update_noise(k, (T,), B))(k_noise)
+        return idx, noise
+
     def _updates(self, ls, buffers, key, g0, n):
         """`n` (<= T) gradient steps of every seed from global step `g0`: (ls, metric sums,
         metric counts).
@@ -211,11 +220,8 @@ class Trainer:
         align the periods to g0 + i = 0 mod L.
         """
         c, learner = self.config, self.learner
-        T, B = c.episode_steps, c.agent.batch_size
         L = math.lcm(c.agent.actor_stride, c.agent.target_stride)
-        k_idx, k_noise = jax.vmap(jax.random.split, out_axes=1)(key)
-        idx = jax.vmap(lambda b, k: replay.sample_indices(b, k, (T, B)))(buffers, k_idx)
-        noise = jax.vmap(lambda k: learner.update_noise(k, (T,), B))(k_noise)  # (R, T, ...)
+        idx, noise = self.update_draws(buffers, key)
 
         def one_update(ls, buf, idx, noise, step):
             batch = self.codec.decode(replay.take(buf, idx))
