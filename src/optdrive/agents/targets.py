@@ -30,8 +30,8 @@ def masked_argmax(q, mask):
 def pick(q, idx):
     """q[..., idx] for q (..., n) and integer idx (...,).
 
-    A one-hot multiply-sum rather than a gather: its gradient is elementwise, where a
-    gather's is a scatter-add (slow on CPU). Exact: the other terms are 0 * q (q finite).
+    A one-hot select-sum rather than a gather: its gradient is elementwise, where a
+    gather's is a scatter-add (slow on CPU). Exact: the other terms are selected as 0.
     """
     hot = jnp.arange(q.shape[-1]) == idx[..., None]
     return jnp.sum(jnp.where(hot, q, 0.0), axis=-1)
