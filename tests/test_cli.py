@@ -42,6 +42,18 @@ def test_bench_sim_splits_the_batch_over_the_cores():
     assert out["devices_used"] == 2 and out["finite"]
 
 
+@pytest.mark.parametrize("bench, many", [("sim", True), ("train", False), ("safety", False)])
+def test_only_the_sim_bench_asks_for_a_device_per_core(bench, many, monkeypatch):
+    """The training program runs slower on a pinned core beside a second host device."""
+    import optdrive.cli as cli
+
+    seen = []
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(cli, "_bench", lambda argv: seen.append(os.environ.get("XLA_FLAGS", "")))
+    main(["bench", bench])
+    assert seen and ("--xla_force_host_platform_device_count" in seen[0]) == many
+
+
 TINY_TRAIN = [
     "--seeds", "2", "--episodes", "2", "--episode-steps", "40", "--warmup-steps", "40",
     "--buffer-size", "400", "--eval-every", "1", "--eval-episodes", "2", "--eval-steps", "20",

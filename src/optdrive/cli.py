@@ -278,7 +278,10 @@ def _bench(argv: list[str]) -> None:
 
 
 def _use_all_cores() -> None:
-    """Expose one XLA host device per CPU core (before JAX starts its backend)."""
+    """Expose one XLA host device per CPU core (before JAX starts its backend).
+
+    For `bench sim` alone: the training program runs ~15 % slower on one pinned core
+    when the host has several devices (measured side by side on the two cores)."""
     flag = "--xla_force_host_platform_device_count"
     flags = os.environ.get("XLA_FLAGS", "")
     if flag not in flags:
@@ -296,7 +299,8 @@ def main(argv: list[str] | None = None) -> None:
     cmd, rest = argv[0], argv[1:]
     try:
         if cmd == "bench":
-            _use_all_cores()
+            if rest[:1] == ["sim"]:  # only the sim bench splits its batch over devices
+                _use_all_cores()
             _bench(rest)
         elif cmd == "render":
             render(tyro.cli(Render, args=rest, prog="optdrive render"))
