@@ -107,3 +107,32 @@ def test_reproduce_bad_input_names_the_field_and_writes_nothing(tmp_path, capsys
         main(["reproduce", "--budget", "tiny", "--out", str(out), *args])
     assert e.value.code == 2 and message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_bench_train_all_alternates_rounds_and_reports_each_setups_best(monkeypatch, capsys):
+    """'all' runs c o m h, h m o c, ...: a host that drifts over the run favours no setup."""
+    import optdrive.bench_train as bt
+
+    order, speed = (
+        [],
+        {"continuous": 5000.0, "options": 4600.0, "combined": 5200.0, "hybrid": 4500.0},
+    )
+
+    def fake(setup, cmd):
+        order.append(setup)
+        k = sum(s == setup for s in order)  # the second round of each setup is 10 % faster
+        return {"setup": setup, "seed_steps_per_s": speed[setup] * (1 + 0.1 * (k - 1)),
+                "peak_rss_mb": 100.0 * k, "cores": [0]}  # fmt: skip
+
+    monkeypatch.setattr(bt, "_in_subprocess", fake)
+    out = bt.run_train_bench(bt.TrainBench(rounds=3, json=True))
+    s = list(bt.SETUPS)
+    assert order == s + s[::-1] + s
+    rows = {r["setup"]: r for r in out["results"]}
+    assert rows["hybrid"]["seed_steps_per_s"] == pytest.approx(4500 * 1.2)
+    assert rows["hybrid"]["rounds_seed_steps_per_s"] == pytest.approx([4500, 4950, 5400])
+    assert rows["options"]["vs_continuous"] == pytest.approx(4600 / 5000)
+    assert rows["combined"]["peak_rss_mb"] == 300.0
+    assert json.loads(capsys.readouterr().out)["results"][0]["setup"] == "continuous"
+    with pytest.raises(ValueError, match="rounds=0"):
+        bt.run_train_bench(bt.TrainBench(rounds=0))

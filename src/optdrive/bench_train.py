@@ -30,6 +30,11 @@ class TrainBench:
     setup: Literal["continuous", "options", "combined", "hybrid", "all"] = "all"
     """Setup to time; 'all' times the four one after the other (a fresh process each) and
     adds each one's speed relative to continuous."""
+    rounds: int = 2
+    """With 'all': rounds over the four setups, alternately forward and backward
+    (c o m h, h m o c, ...), so that a host that speeds up or slows down during the run
+    favours no setup; each setup reports its best round (all of them in
+    `rounds_seed_steps_per_s`)."""
     seeds: int = 10
     """Seeds R vmapped in the program."""
     steps: int = 20000
@@ -115,12 +120,34 @@ def _in_subprocess(setup: str, cmd: TrainBench) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])["results"][0]
 
 
+def round_order(rounds: int) -> list[str]:
+    """The setups of `rounds` rounds, alternately forward and backward."""
+    return [s for r in range(rounds) for s in (SETUPS if r % 2 == 0 else SETUPS[::-1])]
+
+
+def best_rounds(runs: list[dict]) -> list[dict]:
+    """Per setup (in SETUPS order), its fastest run, with every run's speed and the
+    largest peak memory of its runs."""
+    rows = []
+    for s in SETUPS:
+        mine = [r for r in runs if r["setup"] == s]
+        best = max(mine, key=lambda r: r["seed_steps_per_s"])
+        rows.append(
+            best
+            | {
+                "rounds_seed_steps_per_s": [r["seed_steps_per_s"] for r in mine],
+                "peak_rss_mb": max(r["peak_rss_mb"] for r in mine),
+            }
+        )
+    return rows
+
+
 def run_train_bench(cmd: TrainBench) -> dict:
-    for name in ("seeds", "steps", "episode_steps", "buffer_size"):
+    for name in ("seeds", "steps", "episode_steps", "buffer_size", "rounds"):
         if getattr(cmd, name) < 1:
             raise ValueError(f"{name}={getattr(cmd, name)}: must be >= 1")
-    if cmd.setup == "all":  # side by side, each in its own process, one after the other
-        rows = [_in_subprocess(s, cmd) for s in SETUPS]
+    if cmd.setup == "all":  # side by side, each in its own process, in alternating rounds
+        rows = best_rounds([_in_subprocess(s, cmd) for s in round_order(cmd.rounds)])
         pinned = rows[0].get("cores")
     else:
         pinned = _pin(cmd.cores)
@@ -141,7 +168,8 @@ def run_train_bench(cmd: TrainBench) -> dict:
     if cmd.json:
         print(json.dumps(out))
     else:
-        print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}")
+        rounds = f", best of {cmd.rounds} rounds" if cmd.setup == "all" else ""
+        print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}{rounds}")
         hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'env-only/s':>12}"
         print(hdr + f"{'compile s':>11}{'peak RSS MB':>13}")
         for r in rows:
