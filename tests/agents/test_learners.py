@@ -20,6 +20,7 @@ from optdrive.agents.base import (
     first_twin,
     make_learner,
     smoothed_target_action,
+    truncated_gaussian,
 )
 from optdrive.agents.config import AgentConfig
 
@@ -35,7 +36,7 @@ def f64(x):
 
 
 def twin(params, i):
-    return jax.tree_util.tree_map(lambda x: x[i], params)
+    return params[i]
 
 
 def leaves(tree):
@@ -394,21 +395,63 @@ def test_epsilon_greedy_explores_only_open_choices(n):
     mask = np.zeros(n, bool)
     mask[rng.choice(n, size=3, replace=False)] = True
     mask[np.argmax(np.asarray(q))] = False  # the best choice is closed
-    keys = jax.random.split(jax.random.PRNGKey(n), 6000)
-    pick = jax.jit(jax.vmap(epsilon_greedy, in_axes=(0, None, None, None)))
-    explore = np.asarray(pick(keys, q, jnp.asarray(mask), 1.0))
+    k_pick, k_coin = jax.random.split(jax.random.PRNGKey(n))
+    u_pick = jax.random.uniform(k_pick, (6000, n))
+    u_coin = jax.random.uniform(k_coin, (6000,))
+    pick = jax.jit(jax.vmap(epsilon_greedy, in_axes=(0, 0, None, None, None)))
+    explore = np.asarray(pick(u_pick, u_coin, q, jnp.asarray(mask), 1.0))
     assert mask[explore].all()
     counts = np.bincount(explore, minlength=n)[mask]
-    expected = len(keys) / mask.sum()
+    expected = len(u_coin) / mask.sum()
     assert np.all(np.abs(counts - expected) < 0.15 * expected)  # uniform over the open ones
-    exploit = np.asarray(pick(keys, q, jnp.asarray(mask), 0.0))
+    exploit = np.asarray(pick(u_pick, u_coin, q, jnp.asarray(mask), 0.0))
     assert np.all(exploit == masked_argmax_np(np.asarray(q)[None], mask[None])[0])
+    half = np.asarray(pick(u_pick, u_coin, q, jnp.asarray(mask), 0.5))
+    np.testing.assert_array_equal(half, np.where(np.asarray(u_coin) < 0.5, explore, exploit))
 
-    # batched masks, one row per key
+    # batched masks, one row per draw
     qb = jnp.asarray(rng.normal(size=(500, n)).astype(np.float32))
     mb = random_masks(rng, (500, n), 0.3)
-    out = np.asarray(epsilon_greedy(jax.random.PRNGKey(1), qb, jnp.asarray(mb), 1.0))
+    out = np.asarray(epsilon_greedy(u_pick[:500], u_coin[:500], qb, jnp.asarray(mb), 1.0))
     assert mb[np.arange(500), out].all()
+
+
+@pytest.mark.parametrize("mu, sigma", [(0.0, 0.5), (0.9, 0.3), (-0.95, 0.05)])
+def test_truncated_gaussian_from_uniforms_matches_the_truncated_normal(mu, sigma):
+    """Inverting the CDF at uniform draws gives N(mu, sigma^2) truncated to [-1, 1]: its
+    quantiles equal scipy-free reference quantiles of jax's own sampler, and sigma = 0
+    returns mu exactly."""
+    u = jax.random.uniform(jax.random.PRNGKey(3), (200_000,), minval=1e-7, maxval=1.0)
+    x = np.asarray(truncated_gaussian(u, jnp.full(u.shape, mu), sigma))
+    assert x.min() >= -1.0 and x.max() <= 1.0
+    ref = mu + sigma * np.asarray(
+        jax.random.truncated_normal(
+            jax.random.PRNGKey(4), (-1 - mu) / sigma, (1 - mu) / sigma, (200_000,)
+        )
+    )
+    q = [0.05, 0.25, 0.5, 0.75, 0.95]
+    np.testing.assert_allclose(np.quantile(x, q), np.quantile(ref, q), atol=0.02 * sigma + 1e-3)
+    assert np.all(np.asarray(truncated_gaussian(u[:5], jnp.full(5, mu), 0.0)) == np.float32(mu))
+
+
+def test_behaviour_draws_of_an_episode_give_the_same_actions_as_per_step_keys():
+    """act(key) is act_from_noise(act_noise(key)): the training loop's draws made up front
+    change nothing but when they are drawn."""
+    for setup in ("continuous", "options", "combined", "hybrid"):
+        learner = make_learner(setup, AgentConfig(), OBS)
+        ls = learner.init(jax.random.PRNGKey(0))
+        obs = jnp.asarray(np.random.default_rng(1).normal(size=OBS), jnp.float32)
+        mask = jnp.ones(learner.n_choices, bool)
+        keys = jax.random.split(jax.random.PRNGKey(2), 3)
+        u = jax.vmap(learner.act_noise)(keys)
+        for k, uk in zip(keys, u, strict=True):
+            a = learner.act(ls, obs, mask, k, 0.5, 0.3)
+            b = learner.act_from_noise(ls, obs, mask, uk, 0.5, 0.3)
+            for x, y in zip(a, b, strict=True):
+                np.testing.assert_array_equal(x, y)
+        r = learner.random_from_noise(u[0], mask.at[0].set(learner.n_choices == 1))
+        assert np.all(np.abs(np.asarray(r[0])) <= 1.0) and r[0].shape == (learner.cont_dim,)
+        assert learner.n_choices == 1 or r[1] != 0  # a closed choice is never drawn
 
 
 # -- 8. delayed actor updates and target averaging --------------------------------------------

@@ -88,3 +88,50 @@ def test_dense_dot_values_and_gradients_equal_the_plain_matmul():
     np.testing.assert_allclose(g1, g1_ref, rtol=2e-5, atol=2e-5)
     with pytest.raises(ValueError, match="dimension_numbers"):
         dense_dot(x[0], w[0], (((0,), (0,)), ((), ())))
+
+
+def test_critic_first_layer_takes_its_inputs_as_parts_like_dense_on_the_concatenation():
+    """PartsDense has nn.Dense's parameters (names, initial values) and outputs; the input
+    gradients of each part (the action's drives the actor) equal those of the
+    concatenation, under vmap (the seeds axis)."""
+    import flax.linen as nn
+
+    from optdrive.agents.networks import PartsDense, parts_matmul
+
+    class Ref(nn.Module):
+        hidden: tuple = (64, 32)
+
+        @nn.compact
+        def __call__(self, obs, a):
+            x = jnp.concatenate([obs, a], axis=-1)
+            for h in self.hidden:
+                x = nn.relu(nn.Dense(h)(x))
+            return nn.Dense(4)(x)
+
+    class RefCritic(nn.Module):  # the module path of HybridCritic's MLP
+        @nn.compact
+        def __call__(self, obs, a):
+            return Ref(name="MLP_0")(obs, a)
+
+    rng = np.random.default_rng(5)
+    obs = jnp.asarray(rng.normal(size=(3, 16, 66)), jnp.float32)
+    a = jnp.asarray(rng.uniform(-1, 1, size=(3, 16, 1)), jnp.float32)
+    key = jax.random.PRNGKey(7)
+    ours, ref = HybridCritic(4), RefCritic()
+    p, p_ref = ours.init(key, obs[0], a[0]), ref.init(key, obs[0], a[0])
+    assert jax.tree_util.tree_structure(p) == jax.tree_util.tree_structure(p_ref)
+    for x, y in zip(jax.tree_util.tree_leaves(p), jax.tree_util.tree_leaves(p_ref), strict=True):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(ours.apply(p, obs, a), ref.apply(p, obs, a), rtol=1e-5, atol=1e-5)
+
+    def grads(m):
+        f = lambda o, a: jnp.sum(jnp.tanh(m.apply(p, o, a)) ** 2)  # noqa: E731
+        return jax.vmap(jax.grad(f, argnums=(0, 1)))(obs, a)
+
+    for x, y in zip(grads(ours), grads(ref), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+    w = jnp.asarray(rng.normal(size=(67, 8)), jnp.float32)
+    np.testing.assert_allclose(
+        parts_matmul((obs, a), w), jnp.concatenate([obs, a], -1) @ w, rtol=1e-5
+    )
+    assert PartsDense(8).init(key, (obs, a))["params"]["kernel"].shape == (67, 8)

@@ -23,7 +23,7 @@ from optdrive.agents.targets import masked_argmax
 
 @struct.dataclass
 class LearnerState:
-    critic: Any  # twin parameter sets, leading axis 2
+    critic: Any  # twin parameter sets, a pair
     critic_target: Any
     critic_opt: Any
     actor: Any  # {} for the DQN learners
@@ -32,8 +32,8 @@ class LearnerState:
 
 
 def first_twin(params):
-    """Parameters of twin 1 (index 0) out of a stacked pair."""
-    return jax.tree_util.tree_map(lambda x: x[0], params)
+    """Parameters of twin 1 out of a pair."""
+    return params[0]
 
 
 def polyak(target, online, tau):
@@ -57,19 +57,22 @@ def every(step, stride: int, fn, operand):
     return jax.lax.cond(step % stride == 0, fn, lambda x: x, operand)
 
 
-def epsilon_greedy(key, q, mask, eps):
-    """Index (...,) of the best open choice of q (..., n), or with probability eps a
-    uniformly random open one (mask (..., n) bool)."""
-    k_coin, k_pick = jax.random.split(key)
-    greedy = masked_argmax(q, mask)
-    rand = jax.random.categorical(k_pick, jnp.where(mask, 0.0, -jnp.inf))
-    return jnp.where(jax.random.uniform(k_coin, greedy.shape) < eps, rand, greedy)
+def epsilon_greedy(u_pick, u_coin, q, mask, eps):
+    """Index (...,) of the best open choice of q (..., n), or where the coin u_coin (...,)
+    falls below eps a uniformly random open one (mask (..., n) bool): the open choice of
+    the largest of the iid uniforms u_pick (..., n)."""
+    return jnp.where(u_coin < eps, masked_argmax(u_pick, mask), masked_argmax(q, mask))
 
 
-def truncated_gaussian(key, mu, sigma):
-    """A sample of N(mu, sigma^2) truncated to [-1, 1] (elementwise); mu itself if sigma = 0."""
+def truncated_gaussian(u, mu, sigma):
+    """N(mu, sigma^2) truncated to [-1, 1] (elementwise), by inverting its CDF at the
+    uniforms u in (0, 1) shaped like mu (as `jax.random.truncated_normal` does); mu itself
+    if sigma = 0."""
     s = jnp.maximum(sigma, 1e-6)
-    z = jax.random.truncated_normal(key, (-1.0 - mu) / s, (1.0 - mu) / s, jnp.shape(mu))
+    lo, hi = (-1.0 - mu) / s, (1.0 - mu) / s
+    r2 = jnp.sqrt(2.0).astype(mu.dtype)
+    a, b = jax.lax.erf(lo / r2), jax.lax.erf(hi / r2)
+    z = jnp.clip(r2 * jax.lax.erf_inv(a + (b - a) * u), lo, hi)
     return jnp.where(sigma > 0, jnp.clip(mu + s * z, -1.0, 1.0), mu)
 
 
@@ -83,14 +86,6 @@ def smoothed_target_action(normal, mu_next, cfg: AgentConfig):
 def twin_mse(q, y):
     """Sum over the twins of their mean squared TD errors: q (2, B), y (B,) -> ()."""
     return jnp.sum(jnp.mean((q - y[None]) ** 2, axis=-1))
-
-
-def random_master_pair(key, mask, cont_dim: int):
-    """Uniform master action (a_cont (C,), a_disc ()) over [-1, 1]^C and the open choices."""
-    k_c, k_d = jax.random.split(key)
-    a_cont = jax.random.uniform(k_c, (cont_dim,), minval=-1.0, maxval=1.0)
-    a_disc = jax.random.categorical(k_d, jnp.where(mask, 0.0, -jnp.inf)).astype(jnp.int32)
-    return a_cont, a_disc
 
 
 class Learner:
@@ -109,8 +104,9 @@ class Learner:
     def init(self, key) -> LearnerState:
         raise NotImplementedError
 
-    def act(self, ls: LearnerState, obs, mask, key, eps, sigma):
-        """Behaviour policy: (a_cont (C,), a_disc ()) for one observation (O,)."""
+    def act_from_noise(self, ls: LearnerState, obs, mask, u, eps, sigma):
+        """Behaviour policy: (a_cont (C,), a_disc ()) for one observation (O,), given its
+        uniform draws u (W,) from `act_noise`."""
         raise NotImplementedError
 
     def update_from_noise(self, ls: LearnerState, batch: dict, noise, step):
@@ -125,6 +121,24 @@ class Learner:
         if self.cont_dim == 0:
             return {}
         return {"target": jax.random.normal(key, (*lead, batch_size, self.cont_dim))}
+
+    def act_noise(self, key, lead: tuple = ()):
+        """The behaviour policy's draws for len(lead) steps: uniforms (*lead, W) in (0, 1),
+        W = C + n + 1: C for the continuous part (Gaussian or, in the warm-up, uniform),
+        n to pick among the open choices, 1 for the epsilon coin. The training loop draws
+        a whole episode's at once: one RNG call instead of several per step."""
+        w = self.cont_dim + self.n_choices + 1
+        tiny = jnp.finfo(jnp.float32).tiny
+        return jax.random.uniform(key, (*lead, w), minval=tiny, maxval=1.0)
+
+    def split_noise(self, u):
+        """(u_cont (..., C), u_pick (..., n), u_coin (...,)) out of `act_noise` draws."""
+        c, n = self.cont_dim, self.n_choices
+        return u[..., :c], u[..., c : c + n], u[..., c + n]
+
+    def act(self, ls: LearnerState, obs, mask, key, eps, sigma):
+        """Behaviour policy with its draws taken from `key`."""
+        return self.act_from_noise(ls, obs, mask, self.act_noise(key), eps, sigma)
 
     def update(self, ls: LearnerState, batch: dict, key, step):
         """One gradient step on a batch with its draws taken from `key`."""
@@ -167,11 +181,18 @@ class Learner:
         return LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt), la
 
     def greedy(self, ls: LearnerState, obs, mask):
-        """The greedy master policy (eps = sigma = 0)."""
-        return self.act(ls, obs, mask, jax.random.PRNGKey(0), 0.0, 0.0)
+        """The greedy master policy (eps = sigma = 0: no draws needed)."""
+        u = jnp.full(self.cont_dim + self.n_choices + 1, 0.5, jnp.float32)
+        return self.act_from_noise(ls, obs, mask, u, 0.0, 0.0)
+
+    def random_from_noise(self, u, mask):
+        """Uniform master action (a_cont (C,), a_disc ()) over [-1, 1]^C and the open
+        choices of mask (n,), from `act_noise` draws u (W,)."""
+        u_cont, u_pick, _ = self.split_noise(u)
+        return 2.0 * u_cont - 1.0, masked_argmax(u_pick, mask)
 
     def random_action(self, key, mask):
-        return random_master_pair(key, mask, self.cont_dim)
+        return self.random_from_noise(self.act_noise(key), mask)
 
     def master(self, a_cont, a_disc):
         """Stored pair -> the master action of HierarchicalEnv in this setup's mode."""

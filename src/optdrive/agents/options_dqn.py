@@ -41,10 +41,10 @@ class OptionsDQN(Learner):
         critic = init_twins(self.qnet, key, jnp.zeros(self.obs_size))
         return LearnerState(critic, critic, self.tx_critic.init(critic), {}, {}, {})
 
-    def act(self, ls, obs, mask, key, eps, sigma):
+    def act_from_noise(self, ls, obs, mask, u, eps, sigma):
+        _, u_pick, u_coin = self.split_noise(u)
         q = self.qnet.apply(first_twin(ls.critic), obs)
-        o = epsilon_greedy(key, q, mask, eps).astype(jnp.int32)
-        return jnp.zeros(0, jnp.float32), o
+        return jnp.zeros(0, jnp.float32), epsilon_greedy(u_pick, u_coin, q, mask, eps)
 
     def critic_target(self, ls, b):
         q_online = self.qnet.apply(first_twin(ls.critic), b["next_obs"])

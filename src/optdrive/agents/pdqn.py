@@ -46,11 +46,11 @@ class PDQN(Learner):
     def init(self, key) -> LearnerState:
         return self.init_actor_critic(key)
 
-    def act(self, ls, obs, mask, key, eps, sigma):
-        k_v, k_o = jax.random.split(key)
-        v = truncated_gaussian(k_v, self.actor.apply(ls.actor, obs), sigma)
+    def act_from_noise(self, ls, obs, mask, u, eps, sigma):
+        u_cont, u_pick, u_coin = self.split_noise(u)
+        v = truncated_gaussian(u_cont, self.actor.apply(ls.actor, obs), sigma)
         q = self.critic.apply(first_twin(ls.critic), obs, v)
-        return v, epsilon_greedy(k_o, q, mask, eps).astype(jnp.int32)
+        return v, epsilon_greedy(u_pick, u_coin, q, mask, eps)
 
     def critic_target(self, ls, b, noise):
         v_next = smoothed_target_action(

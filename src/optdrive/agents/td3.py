@@ -40,9 +40,10 @@ class TD3(Learner):
     def init(self, key) -> LearnerState:
         return self.init_actor_critic(key)
 
-    def act(self, ls, obs, mask, key, eps, sigma):
+    def act_from_noise(self, ls, obs, mask, u, eps, sigma):
+        u_cont, _, _ = self.split_noise(u)
         mu = self.actor.apply(ls.actor, obs)
-        return truncated_gaussian(key, mu, sigma), jnp.zeros((), jnp.int32)
+        return truncated_gaussian(u_cont, mu, sigma), jnp.zeros((), jnp.int32)
 
     def critic_target(self, ls, b, noise):
         a_next = smoothed_target_action(

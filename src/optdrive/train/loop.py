@@ -125,22 +125,23 @@ class Trainer:
     def _episode(self, ts: TrainState):
         c, he, learner, params = self.config, self.henv, self.learner, self.params
         T, warmup = c.episode_steps, c.warmup_steps
-        split4 = jax.vmap(lambda k: jax.random.split(k, 4))(ts.seeds.key)  # (R, 4, 2)
-        k_next, k_reset, k_env, k_upd = (split4[:, i] for i in range(4))
+        split5 = jax.vmap(lambda k: jax.random.split(k, 5))(ts.seeds.key)  # (R, 5, 2)
+        k_next, k_reset, k_env, k_upd, k_act = (split5[:, i] for i in range(5))
         obs, hs = jax.vmap(he.reset, (0, None))(k_reset, params)
         step_keys = jax.vmap(lambda k: jax.random.split(k, T))(k_env).swapaxes(0, 1)
+        # the behaviour policy's draws of the whole episode, (T, R, W): one RNG call
+        act_u = jax.vmap(lambda k: learner.act_noise(k, (T,)))(k_act).swapaxes(0, 1)
         ls = ts.seeds.learner
 
-        def act_and_step(g, obs, hs, ls, key):
-            k_act, k_env = jax.random.split(key)
+        def act_and_step(g, obs, hs, ls, key, u):
             mask = he.action_mask(hs)
             eps, sigma = exploration(c.agent, g - warmup)
             a = jax.lax.cond(
                 g < warmup,
-                lambda: learner.random_action(k_act, mask),
-                lambda: learner.act(ls, obs, mask, k_act, eps, sigma),
+                lambda: learner.random_from_noise(u, mask),
+                lambda: learner.act_from_noise(ls, obs, mask, u, eps, sigma),
             )
-            obs2, hs2, r, term, _, info = he.step_env(k_env, hs, learner.master(*a), params)
+            obs2, hs2, r, term, _, info = he.step_env(key, hs, learner.master(*a), params)
             avail = hs.status.available[_LAT]  # O_av_d(s) of the hybrid actor loss
             trans = {
                 "obs": obs,
@@ -159,10 +160,10 @@ class Trainer:
 
         def env_body(carry, xs):
             obs, hs = carry
-            t, keys = xs
+            t, keys, u = xs
             g = ts.env_steps + t
-            obs2, hs2, trans, stats = jax.vmap(act_and_step, (None, 0, 0, 0, 0))(
-                g, obs, hs, ls, keys
+            obs2, hs2, trans, stats = jax.vmap(act_and_step, (None, 0, 0, 0, 0, 0))(
+                g, obs, hs, ls, keys, u
             )
 
             def reset_collided(x):
@@ -176,7 +177,7 @@ class Trainer:
             )
             return carry, (trans, stats)
 
-        _, (trans, stats) = jax.lax.scan(env_body, (obs, hs), (jnp.arange(T), step_keys))
+        _, (trans, stats) = jax.lax.scan(env_body, (obs, hs), (jnp.arange(T), step_keys, act_u))
         trans = jax.tree_util.tree_map(lambda x: x.swapaxes(0, 1), trans)  # (R, T, ...)
         buffers = jax.vmap(replay.add)(ts.seeds.buffer, self.codec.encode(trans))
 
