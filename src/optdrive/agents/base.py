@@ -122,14 +122,18 @@ class Learner:
             return {}
         return {"target": jax.random.normal(key, (*lead, batch_size, self.cont_dim))}
 
+    @property
+    def noise_width(self) -> int:
+        """W = C + n + 1: the behaviour policy's uniforms per step (`act_noise`)."""
+        return self.cont_dim + self.n_choices + 1
+
     def act_noise(self, key, lead: tuple = ()):
-        """The behaviour policy's draws for len(lead) steps: uniforms (*lead, W) in (0, 1),
-        W = C + n + 1: C for the continuous part (Gaussian or, in the warm-up, uniform),
-        n to pick among the open choices, 1 for the epsilon coin. The training loop draws
-        a whole episode's at once: one RNG call instead of several per step."""
-        w = self.cont_dim + self.n_choices + 1
+        """The behaviour policy's draws for len(lead) steps: uniforms (*lead, W) in (0, 1):
+        C for the continuous part (Gaussian or, in the warm-up, uniform), n to pick among
+        the open choices, 1 for the epsilon coin. The training loop draws a whole
+        episode's at once: one RNG call instead of several per step."""
         tiny = jnp.finfo(jnp.float32).tiny
-        return jax.random.uniform(key, (*lead, w), minval=tiny, maxval=1.0)
+        return jax.random.uniform(key, (*lead, self.noise_width), minval=tiny, maxval=1.0)
 
     def split_noise(self, u):
         """(u_cont (..., C), u_pick (..., n), u_coin (...,)) out of `act_noise` draws."""
@@ -182,7 +186,7 @@ class Learner:
 
     def greedy(self, ls: LearnerState, obs, mask):
         """The greedy master policy (eps = sigma = 0: no draws needed)."""
-        u = jnp.full(self.cont_dim + self.n_choices + 1, 0.5, jnp.float32)
+        u = jnp.full(self.noise_width, 0.5, jnp.float32)
         return self.act_from_noise(ls, obs, mask, u, 0.0, 0.0)
 
     def random_from_noise(self, u, mask):
