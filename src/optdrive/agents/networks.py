@@ -80,7 +80,8 @@ class PartsDense(nn.Module):
     @nn.compact
     def __call__(self, parts):
         width = sum(int(p.shape[-1]) for p in parts)
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (width, self.features))
+        # nn.Dense's own initialisers, so the initial values stay Dense's
+        kernel = self.param("kernel", nn.linear.default_kernel_init, (width, self.features))
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
         return parts_matmul(parts, kernel) + bias
 
