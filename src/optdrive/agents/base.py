@@ -161,6 +161,15 @@ class Learner:
             critic, critic, self.tx_critic.init(critic), actor, actor, self.tx_actor.init(actor)
         )
 
+    def actor_on_obs_and_next(self, actor, b):
+        """mu(s), mu(s') (B, C) of the online actor for the batch b, in one pass over the
+        2B stacked rows: the actor's narrow layers run faster on twice the rows, and the
+        weight gradient of both terms is one product instead of two summed. The same values
+        as two passes, up to rounding."""
+        n = b["obs"].shape[0]
+        mu = self.actor.apply(actor, jnp.concatenate([b["obs"], b["next_obs"]], axis=0))
+        return mu[:n], mu[n:]
+
     def delayed_actor_and_targets(self, ls: LearnerState, critic, critic_opt, b, step):
         """After the critic step (STD3, P-DQN): the actor step on `self.actor_loss` with
         the updated critic every actor_stride steps (actor_loss NaN otherwise), then the

@@ -53,8 +53,9 @@ class TD3(Learner):
         return td3_target(q_next, b["reward"], b["terminated"], self.cfg.gamma)
 
     def actor_loss(self, actor, critic, b):
-        q = self.critic.apply(first_twin(critic), b["obs"], self.actor.apply(actor, b["obs"]))
-        smooth = smoothness(self.actor.apply(actor, b["next_obs"]), b["a_cont"])
+        mu, mu_next = self.actor_on_obs_and_next(actor, b)
+        q = self.critic.apply(first_twin(critic), b["obs"], mu)
+        smooth = smoothness(mu_next, b["a_cont"])
         return -jnp.mean(q) + self.cfg.smooth_lambda * smooth
 
     def update_from_noise(self, ls, b, noise, step):
