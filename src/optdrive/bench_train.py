@@ -28,8 +28,8 @@ class TrainBench:
     """Benchmark the training program of one setup (or all, side by side)."""
 
     setup: Literal["continuous", "options", "combined", "hybrid", "all"] = "all"
-    """Setup to time; 'all' times the four one after the other (a fresh process each) and
-    adds each one's speed relative to continuous."""
+    """Setup to time; 'all' times the four in `rounds` rounds (a fresh process each run)
+    and adds each one's speed relative to continuous."""
     rounds: int = 2
     """With 'all': rounds over the four setups, alternately forward and backward
     (c o m h, h m o c, ...), so that a host that speeds up or slows down during the run
