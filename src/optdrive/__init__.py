@@ -1,6 +1,10 @@
 """optdrive: safe highway driving with hierarchical RL over hybrid options, in JAX."""
 
-from optdrive.sim import Env, EnvParams, SimConfig, SimState, make
+from optdrive import _xla
+
+_xla.tune_cpu()  # before anything here starts JAX's backend (see optdrive._xla)
+
+from optdrive.sim import Env, EnvParams, SimConfig, SimState, make  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["Env", "EnvParams", "SimConfig", "SimState", "make", "__version__"]

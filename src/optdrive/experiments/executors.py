@@ -19,6 +19,8 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import os
 
+from optdrive import _xla
+
 # one XLA thread per worker: a unit is the same computation wherever it runs
 WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
 EXECUTORS = ("local", "ray", "inline")
@@ -26,6 +28,7 @@ EXECUTORS = ("local", "ray", "inline")
 
 def _init_worker(cores) -> None:
     os.environ.update(WORKER_ENV)
+    _xla.tune_cpu()  # WORKER_ENV replaced the XLA_FLAGS that importing optdrive tuned
     core = cores.get()
     if core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {core})

@@ -1,0 +1,62 @@
+"""XLA:CPU code generation tuned for optdrive's programs: one LLVM option, set on import.
+
+XLA:CPU emits an elementwise fusion as nested loops over the output's dimensions and
+leaves the innermost loop to LLVM. LLVM fully unrolls an innermost loop of a few dozen
+iterations with a small body, and neither of its vectorisers turns that straight-line
+code back into SIMD: every fusion whose minor dimension is 16 to 67 (the bias + ReLU of
+the 32- and 16-wide layers, Adam on their kernels, the slices of the 66/67-wide
+observations) ran as scalar code, 3-7x slower per element than the 64-wide ones (read off
+the LLVM IR of the training program). `-unroll-full-max-count=8` keeps loops of more than
+8 iterations as loops, which the loop vectoriser vectorises. The training program runs
+6-13 % faster for every setup (two processes at once, one per core, swapped); values
+change at rounding level only (reductions may be vectorised in another order).
+
+XLA reads XLA_FLAGS when JAX starts its CPU backend, so the option is added to the
+environment when optdrive is imported; imported after the backend started, optdrive warns
+that it cannot apply it. It is left out where XLA_FLAGS already passes LLVM options
+(`--xla_backend_extra_options`) or OPTDRIVE_XLA_TUNING=0.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+
+LLVM_OPTIONS = "-unroll-full-max-count=8"
+FLAG = "--xla_backend_extra_options"
+
+
+def tuned_flags(flags: str) -> str:
+    """XLA_FLAGS `flags` with the LLVM option added (unchanged if they pass LLVM options)."""
+    if FLAG in flags:
+        return flags
+    return f"{flags} {FLAG}={LLVM_OPTIONS}".strip()
+
+
+def tune_cpu(environ=os.environ) -> bool:
+    """Add the option to environ['XLA_FLAGS'] unless opted out (OPTDRIVE_XLA_TUNING=0).
+    Returns whether XLA_FLAGS now carries it. Warns if JAX's backend already started:
+    the flag then takes effect only in processes started from this one."""
+    if environ.get("OPTDRIVE_XLA_TUNING", "1") == "0":
+        return False
+    flags = environ.get("XLA_FLAGS", "")
+    environ["XLA_FLAGS"] = tuned_flags(flags)
+    applied = f"{FLAG}={LLVM_OPTIONS}" in environ["XLA_FLAGS"]
+    if applied and FLAG not in flags and _backend_started():
+        warnings.warn(
+            "optdrive was imported after JAX started its backend: the XLA:CPU tuning "
+            f"({FLAG}={LLVM_OPTIONS}) applies only to processes started from now on; "
+            "import optdrive first for ~8 % faster training on CPU",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return applied
+
+
+def _backend_started() -> bool:
+    if "jax" not in sys.modules:
+        return False
+    from jax._src import xla_bridge
+
+    return xla_bridge.backends_are_initialized()

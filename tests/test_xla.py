@@ -1,0 +1,74 @@
+"""The XLA:CPU tuning set on import (optdrive._xla)."""
+
+import os
+import subprocess
+import sys
+
+from optdrive import _xla
+
+TUNED = f"{_xla.FLAG}={_xla.LLVM_OPTIONS}"
+
+
+def test_tuned_flags_appends_and_keeps_the_others():
+    assert _xla.tuned_flags("") == TUNED
+    flags = _xla.tuned_flags("--xla_force_host_platform_device_count=2")
+    assert flags.split() == ["--xla_force_host_platform_device_count=2", TUNED]
+
+
+def test_tuned_flags_leave_users_llvm_options_alone():
+    mine = "--xla_backend_extra_options=-some-llvm-option=1"
+    assert _xla.tuned_flags(mine) == mine
+
+
+def test_tune_cpu_opt_out_and_idempotent():
+    env = {"OPTDRIVE_XLA_TUNING": "0", "XLA_FLAGS": "--a=1"}
+    assert not _xla.tune_cpu(env)
+    assert env["XLA_FLAGS"] == "--a=1"
+    env = {"XLA_FLAGS": "--a=1"}
+    assert _xla.tune_cpu(env) and _xla.tune_cpu(env)
+    assert env["XLA_FLAGS"].split() == ["--a=1", TUNED]
+
+
+def _python(code: str, **env):
+    full = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "OPTDRIVE_XLA_TUNING")}
+    return subprocess.run(
+        [sys.executable, "-c", code], env=full | env, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_import_tunes_and_llvm_accepts_the_option():
+    # XLA exits the process on an LLVM option it does not know: compiling proves it is known
+    code = (
+        "import os, optdrive, jax, jax.numpy as jnp\n"
+        "print(os.environ['XLA_FLAGS'])\n"
+        "print(float(jax.jit(lambda x: jnp.maximum(x + 1.0, 0.0).sum())(jnp.ones((64, 32)))))"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    flags, value = out.stdout.split("\n")[:2]
+    assert TUNED in flags.split()
+    assert float(value) == 2.0 * 64 * 32
+
+
+def test_import_after_the_backend_started_warns():
+    code = "import jax.numpy as jnp\njnp.ones(1).block_until_ready()\nimport optdrive\n"
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    assert "imported after JAX started its backend" in out.stderr
+    quiet = _python(code, OPTDRIVE_XLA_TUNING="0")
+    assert "imported after JAX started" not in quiet.stderr
+
+
+def test_local_sweep_workers_keep_the_tuning(monkeypatch):
+    from optdrive.experiments import executors
+
+    class NoCore:
+        def get(self):
+            return None  # no pinning
+
+    monkeypatch.setenv("XLA_FLAGS", "--before=1")
+    monkeypatch.delenv("OPTDRIVE_XLA_TUNING", raising=False)
+    executors._init_worker(NoCore())
+    flags = os.environ["XLA_FLAGS"].split()
+    assert flags[-1] == TUNED
+    assert flags[:-1] == executors.WORKER_ENV["XLA_FLAGS"].split()
