@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import warnings
 
 from optdrive import _xla
 
@@ -68,7 +69,9 @@ def test_local_sweep_workers_keep_the_tuning(monkeypatch):
 
     monkeypatch.setenv("XLA_FLAGS", "--before=1")
     monkeypatch.delenv("OPTDRIVE_XLA_TUNING", raising=False)
-    executors._init_worker(NoCore())
+    with warnings.catch_warnings():  # this process's backend may have started: irrelevant
+        warnings.simplefilter("ignore", RuntimeWarning)
+        executors._init_worker(NoCore())
     flags = os.environ["XLA_FLAGS"].split()
     assert flags[-1] == TUNED
     assert flags[:-1] == executors.WORKER_ENV["XLA_FLAGS"].split()

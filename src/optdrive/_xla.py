@@ -36,14 +36,14 @@ def tuned_flags(flags: str) -> str:
 
 def tune_cpu(environ=os.environ) -> bool:
     """Add the option to environ['XLA_FLAGS'] unless opted out (OPTDRIVE_XLA_TUNING=0).
-    Returns whether XLA_FLAGS now carries it. Warns if JAX's backend already started:
-    the flag then takes effect only in processes started from this one."""
+    Returns whether XLA_FLAGS now carries it. Warns if this process's environment was
+    tuned after JAX's backend started: it then applies only to processes started from it."""
     if environ.get("OPTDRIVE_XLA_TUNING", "1") == "0":
         return False
     flags = environ.get("XLA_FLAGS", "")
     environ["XLA_FLAGS"] = tuned_flags(flags)
     applied = f"{FLAG}={LLVM_OPTIONS}" in environ["XLA_FLAGS"]
-    if applied and FLAG not in flags and _backend_started():
+    if applied and FLAG not in flags and environ is os.environ and _backend_started():
         warnings.warn(
             "optdrive was imported after JAX started its backend: the XLA:CPU tuning "
             f"({FLAG}={LLVM_OPTIONS}) applies only to processes started from now on; "

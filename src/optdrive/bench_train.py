@@ -161,6 +161,7 @@ def run_train_bench(cmd: TrainBench) -> dict:
         "bench": "train",
         "cores": pinned,
         "backend": jax.default_backend(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),  # optdrive._xla's tuning included
         "buffer_size": cmd.buffer_size,
         "results": rows,
         **(dict(rows[0]) if len(rows) == 1 else {}),

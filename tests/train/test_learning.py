@@ -2,17 +2,21 @@
 own random master and its untrained self by margins a learner that does not learn (or
 learns the wrong sign) does not reach.
 
-Budget: the quick reproduction's, with 4 seeds x 30 episodes x 1000 steps; the paper's
+Budget: the quick reproduction's, with 6 seeds x 30 episodes x 1000 steps; the paper's
 gamma = 0.99 and tau = 1e-3 need ~1e5 steps to move, so it uses gamma 0.95, tau 0.05 and
 learning rates 1e-3.
 Scores are mean rewards per step (1 is the best), averaged over 8 evaluation episodes of
-500 steps, 4 seeds and the evaluations in the last third of training; the random master
+500 steps, the seeds and the evaluations in the last third of training; the random master
 and the untrained learner are scored on the same episodes as the learned policy (a paired
 comparison: the episodes' difficulty varies more than the policies do).
-Margins: a learner that does not learn scores like its untrained self, below the random
-master (options: untrained .735-.748, random .769-.775); the learned options policy scored
-.812-.838 over two keys and two versions of the exploration draws, so a margin of 0.04
-over random (once used) was inside that spread; 0.02 is below its low end (.812 - .775).
+Margins: a learner that does not learn scores like its untrained self, below or near the
+random master (options over keys 0-3: untrained .72-.80, random .77-.81). The options
+learner's margin is the narrowest and its seeds spread most: on this budget a seed may not
+have learned yet. At key 0 its seeds scored .844 .805 .773 .720 .831 .832 (and .831 .790 for
+seeds 6, 7; untrained .831 .743 .819 .480 .817 .795): with 4 seeds the mean beat random by
+only .010 < 0.02, with 6 by .026 and the untrained by .053; keys 1-3 beat random by .066 to
+.077 with 4 seeds. A rounding-level change of the compiled code (e.g. XLA's) redraws these
+numbers, hence 6 seeds.
 """
 
 import jax
@@ -24,7 +28,7 @@ from optdrive.train import make_train
 
 MARGIN_RANDOM = 0.02
 MARGIN_UNTRAINED = 0.02
-SEEDS = 4
+SEEDS = 6
 
 
 def budget(setup):
