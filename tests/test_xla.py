@@ -10,10 +10,11 @@ from optdrive import _xla
 TUNED = f"{_xla.FLAG}={_xla.LLVM_OPTIONS}"
 
 
-def test_tuned_flags_appends_and_keeps_the_others():
+def test_tuned_flags_come_first_and_keep_the_others():
+    # first: XLA ignores the flags after a token that is not a flag
     assert _xla.tuned_flags("") == TUNED
-    flags = _xla.tuned_flags("--xla_force_host_platform_device_count=2")
-    assert flags.split() == ["--xla_force_host_platform_device_count=2", TUNED]
+    flags = _xla.tuned_flags("--xla_force_host_platform_device_count=2 not_a_flag=1")
+    assert flags.split() == [TUNED, "--xla_force_host_platform_device_count=2", "not_a_flag=1"]
 
 
 def test_tuned_flags_leave_users_llvm_options_alone():
@@ -27,7 +28,7 @@ def test_tune_cpu_opt_out_and_idempotent():
     assert env["XLA_FLAGS"] == "--a=1"
     env = {"XLA_FLAGS": "--a=1"}
     assert _xla.tune_cpu(env) and _xla.tune_cpu(env)
-    assert env["XLA_FLAGS"].split() == ["--a=1", TUNED]
+    assert env["XLA_FLAGS"].split() == [TUNED, "--a=1"]
 
 
 def _python(code: str, **env):
@@ -73,5 +74,7 @@ def test_local_sweep_workers_keep_the_tuning(monkeypatch):
         warnings.simplefilter("ignore", RuntimeWarning)
         executors._init_worker(NoCore())
     flags = os.environ["XLA_FLAGS"].split()
-    assert flags[-1] == TUNED
-    assert flags[:-1] == executors.WORKER_ENV["XLA_FLAGS"].split()
+    assert flags[0] == TUNED
+    assert flags[1:] == executors.WORKER_ENV["XLA_FLAGS"].split()
+    # flags only: XLA would silently ignore the flags after any other token
+    assert all(f.startswith("--") for f in flags)

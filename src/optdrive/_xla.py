@@ -28,10 +28,12 @@ FLAG = "--xla_backend_extra_options"
 
 
 def tuned_flags(flags: str) -> str:
-    """XLA_FLAGS `flags` with the LLVM option added (unchanged if they pass LLVM options)."""
+    """XLA_FLAGS `flags` with the LLVM option put first (unchanged if they pass LLVM
+    options). First, because XLA silently ignores every flag after a token that is not
+    one (a bare `name=value`, say)."""
     if FLAG in flags:
         return flags
-    return f"{flags} {FLAG}={LLVM_OPTIONS}".strip()
+    return f"{FLAG}={LLVM_OPTIONS} {flags}".strip()
 
 
 def tune_cpu(environ=os.environ) -> bool:

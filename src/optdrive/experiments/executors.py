@@ -21,8 +21,9 @@ import os
 
 from optdrive import _xla
 
-# one XLA thread per worker: a unit is the same computation wherever it runs
-WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
+# one XLA thread per worker: a unit is the same computation wherever it runs. (Flags only:
+# XLA ignores everything after a token that is not a flag, such as a bare name=value.)
+WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
 EXECUTORS = ("local", "ray", "inline")
 
 
