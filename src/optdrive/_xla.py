@@ -49,7 +49,7 @@ def tune_cpu(environ=os.environ) -> bool:
         warnings.warn(
             "optdrive was imported after JAX started its backend: the XLA:CPU tuning "
             f"({FLAG}={LLVM_OPTIONS}) applies only to processes started from now on; "
-            "import optdrive first for ~8 % faster training on CPU",
+            "import optdrive first for 6-13 % faster training on CPU",
             RuntimeWarning,
             stacklevel=3,
         )
