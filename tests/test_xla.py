@@ -78,3 +78,9 @@ def test_local_sweep_workers_keep_the_tuning(monkeypatch):
     assert flags[1:] == executors.WORKER_ENV["XLA_FLAGS"].split()
     # flags only: XLA would silently ignore the flags after any other token
     assert all(f.startswith("--") for f in flags)
+
+
+def test_with_flag_keeps_a_flag_already_set():
+    name = "--xla_force_host_platform_device_count"
+    assert _xla.with_flag("--a=1", name, 2).split() == [f"{name}=2", "--a=1"]
+    assert _xla.with_flag(f"--a=1 {name}=4", name, 2) == f"--a=1 {name}=4"

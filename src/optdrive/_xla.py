@@ -27,13 +27,18 @@ LLVM_OPTIONS = "-unroll-full-max-count=8"
 FLAG = "--xla_backend_extra_options"
 
 
-def tuned_flags(flags: str) -> str:
-    """XLA_FLAGS `flags` with the LLVM option put first (unchanged if they pass LLVM
-    options). First, because XLA silently ignores every flag after a token that is not
-    one (a bare `name=value`, say)."""
-    if FLAG in flags:
+def with_flag(flags: str, name: str, value) -> str:
+    """XLA_FLAGS `flags` with `name=value` put first, unless they already set `name`.
+    First, because XLA silently ignores every flag after a token that is not one (a bare
+    `name=value`, say)."""
+    if name in flags:
         return flags
-    return f"{FLAG}={LLVM_OPTIONS} {flags}".strip()
+    return f"{name}={value} {flags}".strip()
+
+
+def tuned_flags(flags: str) -> str:
+    """XLA_FLAGS `flags` with the LLVM option first (unchanged if they pass LLVM options)."""
+    return with_flag(flags, FLAG, LLVM_OPTIONS)
 
 
 def tune_cpu(environ=os.environ) -> bool:

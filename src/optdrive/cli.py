@@ -16,6 +16,7 @@ from typing import Literal
 import tyro
 import tyro.conf
 
+from optdrive import _xla
 from optdrive.experiments.config import Overrides  # no JAX backend starts on import
 from optdrive.train.config import TrainConfig
 
@@ -282,10 +283,9 @@ def _use_all_cores() -> None:
 
     For `bench sim` alone: the training program runs ~15 % slower on one pinned core
     when the host has several devices (measured side by side on the two cores)."""
-    flag = "--xla_force_host_platform_device_count"
     flags = os.environ.get("XLA_FLAGS", "")
-    if flag not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {flag}={os.cpu_count() or 1}".strip()
+    count = os.cpu_count() or 1
+    os.environ["XLA_FLAGS"] = _xla.with_flag(flags, "--xla_force_host_platform_device_count", count)
 
 
 COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
