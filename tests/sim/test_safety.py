@@ -91,6 +91,23 @@ def test_bounds_match_reference(seed):
     np.testing.assert_allclose(np.asarray(_bounds(state)), reference_bounds(state), atol=2e-3)
 
 
+_bounds_moved = jax.jit(lambda st, v, d: jnp.stack(ego_bounds(ROAD, P, st, DMAX, ego_vd=(v, d))))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bounds_with_the_ego_moved_equal_those_of_the_moved_state(seed):
+    """ego_vd (how Safe moves the ego) gives the bounds of the state with the ego there."""
+    rng = np.random.default_rng(100 + seed)
+    state = random_state(rng)
+    for v, d in zip(rng.uniform(0, 35, 4), rng.uniform(0.95, ROAD.width - 0.95, 4), strict=True):
+        moved = state.replace(
+            v=jnp.asarray(state.v).at[0].set(v), d=jnp.asarray(state.d).at[0].set(d)
+        )
+        want = np.asarray(_bounds(moved))
+        np.testing.assert_array_equal(np.asarray(_bounds_moved(state, v, d)), want)
+        np.testing.assert_allclose(want, reference_bounds(moved), atol=2e-3)
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_speed_upper_bound_satisfies_braking_criterion(seed):

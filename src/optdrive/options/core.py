@@ -117,9 +117,8 @@ def safe(
     vl = v0 + lam[None, :] * (v_t[:, None] - v0)  # (6, I)
     dl = d0 + lam[None, :] * (d_t[:, None] - d0)
 
-    def bounds_at(v, d):
-        moved = state.replace(v=state.v.at[0].set(v), d=state.d.at[0].set(d))
-        return jnp.stack(ego_bounds(road, params, moved, d_max))
+    def bounds_at(v, d):  # the ego moved to (v, d), everything else unchanged
+        return jnp.stack(ego_bounds(road, params, state, d_max, ego_vd=(v, d)))
 
     b = jnp.broadcast_to(state.bounds, (N_OPTIONS, oparams.n_interp, 4))
     moving = np.array([o for o in options if o in MOVING], np.int32)

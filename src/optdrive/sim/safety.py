@@ -39,8 +39,13 @@ def gap_scale(road: Road) -> float:
     return float(1.0 - abs(road.seg_kappa).max() * 0.5 * road.width)
 
 
-def ego_bounds(road: Road, params, state: SimState, d_max: float):
+def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     """Action bounds of the ego (vehicle 0): (dv_lo, dv_hi, dd_lo, dd_hi), each () (m/s, m).
+
+    ego_vd: optional (v, d) () (m/s, m) of the ego in place of state.v[0], state.d[0]
+    (the other vehicles as in `state`). Safe moves the ego this way: under vmap over the
+    ego's (v, d), only the terms that depend on the ego are then batched, not every
+    per-vehicle one.
 
     - dv_hi: below the speed that keeps the criterion with every visible, laterally
       overlapping leader, and with a stationary lane-wide obstacle at d_max (occlusion).
@@ -53,6 +58,8 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float):
     """
     b, xs = params.brake_b, params.x_safe
     se, de, ve = state.s[0], state.d[0], state.v[0]
+    if ego_vd is not None:  # the arrays' entry 0 is never read below: `others` masks it
+        ve, de = ego_vd
     le, we = state.length[0], state.width[0]
     ds = road.delta_s(se, state.s) * gap_scale(road)  # (N,)
     others = state.valid & (jnp.arange(state.n) != 0)
