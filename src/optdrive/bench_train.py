@@ -5,6 +5,10 @@ real training program (`train.loop.Trainer.episode`): one warm-up episode of ran
 actions (no gradient steps; timed separately as `env_only_steps_per_s`), then
 ceil(steps / T) timed episodes of T environment steps followed by T gradient steps, all
 R seeds vmapped. By default the process is pinned to one core (`--cores 1`).
+
+Speed ratios between setups are only as good as the host is steady. `--paired` measures
+them side by side: each option setup runs at the same time as continuous, one process per
+core, then again with the cores swapped, and its ratio is taken within each pair.
 """
 
 from __future__ import annotations
@@ -47,6 +51,11 @@ class TrainBench:
     """Vehicle array size N."""
     cores: int = 1
     """CPU cores the process may use (pinned with sched_setaffinity); 0: leave as is."""
+    paired: bool = False
+    """With 'all': run each option setup `rounds` times at the same time as continuous,
+    one process pinned to each of two cores, swapping the cores every round; its
+    `vs_continuous` is the mean of the ratios measured within a pair (each in
+    `paired_ratios`), which drift of the host cannot bias. Needs 2 cores."""
     json: bool = False
     """Print one JSON object instead of the table."""
 
@@ -108,16 +117,63 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
     }
 
 
-def _in_subprocess(setup: str, cmd: TrainBench) -> dict:
-    """One setup in a fresh process: its own peak memory, no allocator history."""
+def _argv(setup: str, cmd: TrainBench, cores: int) -> list[str]:
     argv = [sys.executable, "-m", "optdrive.cli", "bench", "train", "--setup", setup, "--json"]
     for f in dataclasses.fields(cmd):
-        if f.name not in ("setup", "json"):
+        if f.name not in ("setup", "json", "paired", "cores"):
             argv += [f"--{f.name.replace('_', '-')}", str(getattr(cmd, f.name))]
-    res = subprocess.run(argv, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"bench train --setup {setup} failed:\n{res.stderr[-2000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])["results"][0]
+    return argv + ["--cores", str(cores)]
+
+
+def _result(setup: str, returncode: int, stdout: str, stderr: str) -> dict:
+    if returncode != 0:
+        raise RuntimeError(f"bench train --setup {setup} failed:\n{stderr[-2000:]}")
+    return json.loads(stdout.strip().splitlines()[-1])["results"][0]
+
+
+def _in_subprocess(setup: str, cmd: TrainBench) -> dict:
+    """One setup in a fresh process: its own peak memory, no allocator history."""
+    res = subprocess.run(_argv(setup, cmd, cmd.cores), capture_output=True, text=True)
+    return _result(setup, res.returncode, res.stdout, res.stderr)
+
+
+def _pair_in_subprocesses(setups: tuple[str, str], cores: tuple[int, int], cmd) -> list[dict]:
+    """Two setups at the same time, each in a fresh process pinned to its own core."""
+    procs = []
+    for s, c in zip(setups, cores, strict=True):
+        pipe = subprocess.PIPE
+        procs.append(subprocess.Popen(_argv(s, cmd, 0), stdout=pipe, stderr=pipe, text=True))
+        # pinned from here (the child, with --cores 0, keeps it); it is still starting
+        # Python then, long before JAX starts a thread or the timing begins
+        os.sched_setaffinity(procs[-1].pid, {c})
+    outs = [p.communicate() for p in procs]
+    return [
+        _result(s, p.returncode, *o) | {"cores": [c]}
+        for s, c, p, o in zip(setups, cores, procs, outs, strict=True)
+    ]
+
+
+def pair_order(cores: list[int], rounds: int) -> list[tuple[tuple[str, str], tuple[int, int]]]:
+    """(setups, cores) of the paired runs: each option setup `rounds` times beside
+    continuous, on the two cores one way, then the other, alternately."""
+    a, b = cores
+    swaps = [(a, b) if r % 2 == 0 else (b, a) for r in range(rounds)]
+    return [(("continuous", s), cc) for s in SETUPS[1:] for cc in swaps]
+
+
+def paired_rows(pairs: list[list[dict]]) -> list[dict]:
+    """Per setup (in SETUPS order) its fastest run, every run's speed, the largest peak
+    memory and, for the option setups, the ratio to continuous within each pair
+    (`paired_ratios`) and their mean (`vs_continuous`)."""
+    rows = best_rounds([r for pair in pairs for r in pair])
+    ratios = {s: [] for s in SETUPS}
+    for cont, other in pairs:
+        ratios[other["setup"]].append(other["seed_steps_per_s"] / cont["seed_steps_per_s"])
+    for r in rows:
+        got = ratios[r["setup"]] if r["setup"] != "continuous" else [1.0]
+        r["paired_ratios"] = got
+        r["vs_continuous"] = sum(got) / len(got)
+    return rows
 
 
 def round_order(rounds: int) -> list[str]:
@@ -146,7 +202,15 @@ def run_train_bench(cmd: TrainBench) -> dict:
     for name in ("seeds", "steps", "episode_steps", "buffer_size", "rounds"):
         if getattr(cmd, name) < 1:
             raise ValueError(f"{name}={getattr(cmd, name)}: must be >= 1")
-    if cmd.setup == "all":  # side by side, each in its own process, in alternating rounds
+    if cmd.paired and cmd.setup != "all":
+        raise ValueError(f"paired with setup={cmd.setup!r}: pairs need setup='all'")
+    if cmd.paired:  # each option setup beside continuous, one process per core, swapped
+        cores = sorted(os.sched_getaffinity(0))[:2]
+        if len(cores) < 2:
+            raise ValueError(f"paired: needs 2 cores, this process may use {len(cores)}")
+        pairs = [_pair_in_subprocesses(s, cc, cmd) for s, cc in pair_order(cores, cmd.rounds)]
+        rows, pinned = paired_rows(pairs), cores
+    elif cmd.setup == "all":  # each in its own process, in alternating rounds
         rows = best_rounds([_in_subprocess(s, cmd) for s in round_order(cmd.rounds)])
         pinned = rows[0].get("cores")
     else:
@@ -154,15 +218,17 @@ def run_train_bench(cmd: TrainBench) -> dict:
         rows = [bench_setup(cmd.setup, cmd) | {"cores": pinned}]
     import jax
 
-    base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == "continuous"), None)
-    for r in rows:
-        r["vs_continuous"] = r["seed_steps_per_s"] / base if base else None
+    if not cmd.paired:
+        base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == "continuous"), None)
+        for r in rows:
+            r["vs_continuous"] = r["seed_steps_per_s"] / base if base else None
     out = {
         "bench": "train",
         "cores": pinned,
         "backend": jax.default_backend(),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),  # optdrive._xla's tuning included
         "buffer_size": cmd.buffer_size,
+        "mode": "paired" if cmd.paired else ("rounds" if cmd.setup == "all" else "single"),
         "results": rows,
         **(dict(rows[0]) if len(rows) == 1 else {}),
     }
@@ -170,11 +236,13 @@ def run_train_bench(cmd: TrainBench) -> dict:
         print(json.dumps(out))
     else:
         rounds = f", best of {cmd.rounds} rounds" if cmd.setup == "all" else ""
+        if cmd.paired:
+            rounds = ", beside continuous on the other core (ratio: mean within pairs)"
         print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}{rounds}")
         hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'env-only/s':>12}"
         print(hdr + f"{'compile s':>11}{'peak RSS MB':>13}")
         for r in rows:
-            ratio = f"{r['vs_continuous']:.2f}" if r["vs_continuous"] else "-"
+            ratio = f"{r['vs_continuous']:.3f}" if r["vs_continuous"] else "-"
             print(
                 f"{r['setup']:<11}{r['seed_steps_per_s']:>14,.0f}{ratio:>10}"
                 f"{r['env_only_steps_per_s']:>12,.0f}{r['compile_s']:>11.1f}"
