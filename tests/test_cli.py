@@ -122,7 +122,7 @@ def test_bench_train_all_alternates_rounds_and_reports_each_setups_best(monkeypa
         order.append(setup)
         k = sum(s == setup for s in order)  # the second round of each setup is 10 % faster
         return {"setup": setup, "seed_steps_per_s": speed[setup] * (1 + 0.1 * (k - 1)),
-                "peak_rss_mb": 100.0 * k, "cores": [0]}  # fmt: skip
+                "peak_rss_mb": 100.0 * k, "cores": [0], "update_flops_per_row": 1.0}  # fmt: skip
 
     monkeypatch.setattr(bt, "_in_subprocess", fake)
     out = bt.run_train_bench(bt.TrainBench(rounds=3, json=True))
@@ -148,12 +148,14 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
         [],
         {"continuous": 5000.0, "options": 5500.0, "combined": 5000.0, "hybrid": 4600.0},
     )
+    flops = {"continuous": 100.0, "options": 90.0, "combined": 95.0, "hybrid": 125.0}
 
     def fake(setups, cores, cmd):
         calls.append((setups, cores))
         slow = 0.5 ** (len(calls) - 1)
         return [{"setup": s, "seed_steps_per_s": speed[s] * slow, "peak_rss_mb": 10.0 * len(calls),
-                 "cores": [c]} for s, c in zip(setups, cores, strict=True)]  # fmt: skip
+                 "cores": [c], "update_flops_per_row": flops[s]}
+                for s, c in zip(setups, cores, strict=True)]  # fmt: skip
 
     monkeypatch.setattr(bt, "_pair_in_subprocesses", fake)
     monkeypatch.setattr(bt.os, "sched_getaffinity", lambda pid: {3, 5})
@@ -166,6 +168,7 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
     assert rows["continuous"]["seed_steps_per_s"] == 5000.0  # its fastest of six runs
     assert len(rows["continuous"]["rounds_seed_steps_per_s"]) == 6
     assert rows["hybrid"]["peak_rss_mb"] == 60.0 and out["mode"] == "paired"
+    assert rows["hybrid"]["flops_vs_continuous"] == pytest.approx(0.8)
     assert json.loads(capsys.readouterr().out)["cores"] == [3, 5]
     with pytest.raises(ValueError, match="setup='hybrid'"):
         bt.run_train_bench(bt.TrainBench(setup="hybrid", paired=True))

@@ -70,6 +70,26 @@ def _pin(cores: int) -> list[int] | None:
     return avail[:cores]
 
 
+def update_flops_per_row(learner, agent_cfg) -> float:
+    """XLA's count of floating-point operations of one gradient step, per batch row,
+    averaged over a period of the actor and target strides (their updates are delayed)."""
+    import jax
+    import jax.numpy as jnp
+
+    B, period = agent_cfg.batch_size, math.lcm(agent_cfg.actor_stride, agent_cfg.target_stride)
+    ex = learner.example_transition()
+    batch = jax.tree_util.tree_map(lambda x: jnp.zeros((B, *x.shape), x.dtype), ex)
+
+    def steps(ls, key):
+        for step, k in enumerate(jax.random.split(key, period)):  # strides resolved at trace
+            ls, _ = learner.update_from_noise(ls, batch, learner.update_noise(k, (), B), step)
+        return ls
+
+    ls = learner.init(jax.random.PRNGKey(0))
+    cost = jax.jit(steps).lower(ls, jax.random.PRNGKey(1)).cost_analysis()
+    return float(cost["flops"]) / (period * B)
+
+
 def bench_setup(setup: str, cmd: TrainBench) -> dict:
     import jax
 
@@ -114,6 +134,7 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
         "wall_s": wall,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "collisions": int(m["collisions"].sum()),
+        "update_flops_per_row": update_flops_per_row(trainer.learner, cfg.agent),
     }
 
 
@@ -222,6 +243,11 @@ def run_train_bench(cmd: TrainBench) -> dict:
         base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == "continuous"), None)
         for r in rows:
             r["vs_continuous"] = r["seed_steps_per_s"] / base if base else None
+    # the speed ratio if time went as the gradient step's arithmetic: what to expect of
+    # vs_continuous where the dots dominate
+    flops = next((r["update_flops_per_row"] for r in rows if r["setup"] == "continuous"), None)
+    for r in rows:
+        r["flops_vs_continuous"] = flops / r["update_flops_per_row"] if flops else None
     out = {
         "bench": "train",
         "cores": pinned,
@@ -239,12 +265,16 @@ def run_train_bench(cmd: TrainBench) -> dict:
         if cmd.paired:
             rounds = ", beside continuous on the other core (ratio: mean within pairs)"
         print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}{rounds}")
-        hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'env-only/s':>12}"
-        print(hdr + f"{'compile s':>11}{'peak RSS MB':>13}")
+        hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'flop/row':>10}{'flop ratio':>12}"
+        print(hdr + f"{'env-only/s':>12}{'compile s':>11}{'peak RSS MB':>13}")
+
+        def ratio(x):
+            return f"{x:.3f}" if x else "-"
+
         for r in rows:
-            ratio = f"{r['vs_continuous']:.3f}" if r["vs_continuous"] else "-"
             print(
-                f"{r['setup']:<11}{r['seed_steps_per_s']:>14,.0f}{ratio:>10}"
+                f"{r['setup']:<11}{r['seed_steps_per_s']:>14,.0f}{ratio(r['vs_continuous']):>10}"
+                f"{r['update_flops_per_row']:>10,.0f}{ratio(r['flops_vs_continuous']):>12}"
                 f"{r['env_only_steps_per_s']:>12,.0f}{r['compile_s']:>11.1f}"
                 f"{r['peak_rss_mb']:>13,.0f}"
             )
