@@ -179,11 +179,13 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
 def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
-    """The two processes of a pair overlap in time and each runs on its core alone."""
+    """The two processes of a pair overlap in time and each runs on its core alone; one
+    that writes much output is not held up until the other ends (a full pipe would)."""
     import optdrive.bench_train as bt
 
     child = (
-        "import json, os, sys, time; t = time.time(); time.sleep(1.0); "
+        "import json, os, sys, time; sys.stderr.write('x' * 2**20); t = time.time(); "
+        "time.sleep(1.0); "
         "print(json.dumps({'results': [{'setup': sys.argv[1], 'seed_steps_per_s': t, "
         "'peak_rss_mb': 1.0, 'affinity': sorted(os.sched_getaffinity(0))}]}))"
     )

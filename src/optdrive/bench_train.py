@@ -13,6 +13,7 @@ core, then again with the cores swapped, and its ratio is taken within each pair
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -20,6 +21,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -158,19 +160,28 @@ def _in_subprocess(setup: str, cmd: TrainBench) -> dict:
     return _result(setup, res.returncode, res.stdout, res.stderr)
 
 
+def _read(f) -> str:
+    f.seek(0)
+    return f.read()
+
+
 def _pair_in_subprocesses(setups: tuple[str, str], cores: tuple[int, int], cmd) -> list[dict]:
     """Two setups at the same time, each in a fresh process pinned to its own core."""
-    procs = []
-    for s, c in zip(setups, cores, strict=True):
-        pipe = subprocess.PIPE
-        procs.append(subprocess.Popen(_argv(s, cmd, 0), stdout=pipe, stderr=pipe, text=True))
-        # pinned from here (the child, with --cores 0, keeps it); it is still starting
-        # Python then, long before JAX starts a thread or the timing begins
-        os.sched_setaffinity(procs[-1].pid, {c})
-    outs = [p.communicate() for p in procs]
+    with contextlib.ExitStack() as stack:
+        # output to files, not pipes: a child must never stall on a full pipe that the
+        # parent reads only after the other child has ended
+        files = [[stack.enter_context(tempfile.TemporaryFile("w+")) for _ in "oe"] for _ in setups]
+        procs = []
+        for s, c, (out, err) in zip(setups, cores, files, strict=True):
+            procs.append(subprocess.Popen(_argv(s, cmd, 0), stdout=out, stderr=err, text=True))
+            # pinned from here (the child, with --cores 0, keeps it); it is still starting
+            # Python then, long before JAX starts a thread or the timing begins
+            os.sched_setaffinity(procs[-1].pid, {c})
+        codes = [p.wait() for p in procs]
+        texts = [[_read(f) for f in pair] for pair in files]
     return [
-        _result(s, p.returncode, *o) | {"cores": [c]}
-        for s, c, p, o in zip(setups, cores, procs, outs, strict=True)
+        _result(s, code, *t) | {"cores": [c]}
+        for s, c, code, t in zip(setups, cores, codes, texts, strict=True)
     ]
 
 
