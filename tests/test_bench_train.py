@@ -1,6 +1,10 @@
-"""The training bench's arithmetic count (XLA's cost analysis of the gradient steps)."""
+"""The training bench: alternating rounds, side-by-side pairs, and its arithmetic count
+(XLA's cost analysis of the gradient steps)."""
 
 import dataclasses
+import json
+import os
+import sys
 
 import pytest
 
@@ -36,3 +40,99 @@ def test_delayed_actor_updates_are_averaged_over_their_stride():
     assert opts == pytest.approx(
         update_flops_per_row(make_learner("options", every, OBS), every), rel=0.05
     )
+
+
+def test_bench_train_all_alternates_rounds_and_reports_each_setups_best(monkeypatch, capsys):
+    """'all' runs c o m h, h m o c, ...: a host that drifts over the run favours no setup."""
+    import optdrive.bench_train as bt
+
+    order, speed = (
+        [],
+        {"continuous": 5000.0, "options": 4600.0, "combined": 5200.0, "hybrid": 4500.0},
+    )
+
+    def fake(setup, cmd):
+        order.append(setup)
+        k = sum(s == setup for s in order)  # the second round of each setup is 10 % faster
+        return {"setup": setup, "seed_steps_per_s": speed[setup] * (1 + 0.1 * (k - 1)),
+                "peak_rss_mb": 100.0 * k, "cores": [0], "update_flops_per_row": 1.0}  # fmt: skip
+
+    monkeypatch.setattr(bt, "_in_subprocess", fake)
+    out = bt.run_train_bench(bt.TrainBench(rounds=3, json=True))
+    s = list(bt.SETUPS)
+    assert order == s + s[::-1] + s
+    rows = {r["setup"]: r for r in out["results"]}
+    assert rows["hybrid"]["seed_steps_per_s"] == pytest.approx(4500 * 1.2)
+    assert rows["hybrid"]["rounds_seed_steps_per_s"] == pytest.approx([4500, 4950, 5400])
+    assert rows["options"]["vs_continuous"] == pytest.approx(4600 / 5000)
+    assert rows["combined"]["peak_rss_mb"] == 300.0
+    assert json.loads(capsys.readouterr().out)["results"][0]["setup"] == "continuous"
+    with pytest.raises(ValueError, match="rounds=0"):
+        bt.run_train_bench(bt.TrainBench(rounds=0))
+
+
+def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
+    """--paired runs each option setup beside continuous, cores swapped every round, and
+    divides speeds measured at the same time: a host that slows down between pairs (here
+    by half) leaves the ratios as they are."""
+    import optdrive.bench_train as bt
+
+    calls, speed = (
+        [],
+        {"continuous": 5000.0, "options": 5500.0, "combined": 5000.0, "hybrid": 4600.0},
+    )
+    flops = {"continuous": 100.0, "options": 90.0, "combined": 95.0, "hybrid": 125.0}
+
+    def fake(setups, cores, cmd):
+        calls.append((setups, cores))
+        slow = 0.5 ** (len(calls) - 1)
+        return [{"setup": s, "seed_steps_per_s": speed[s] * slow, "peak_rss_mb": 10.0 * len(calls),
+                 "cores": [c], "update_flops_per_row": flops[s]}
+                for s, c in zip(setups, cores, strict=True)]  # fmt: skip
+
+    monkeypatch.setattr(bt, "_pair_in_subprocesses", fake)
+    monkeypatch.setattr(bt.os, "sched_getaffinity", lambda pid: {3, 5})
+    out = bt.run_train_bench(bt.TrainBench(paired=True, json=True))
+    assert calls == [(("continuous", s), cc) for s in bt.SETUPS[1:] for cc in ((3, 5), (5, 3))]
+    rows = {r["setup"]: r for r in out["results"]}
+    assert rows["hybrid"]["paired_ratios"] == pytest.approx([0.92, 0.92])
+    assert rows["hybrid"]["vs_continuous"] == pytest.approx(0.92)
+    assert rows["options"]["vs_continuous"] == pytest.approx(1.1)
+    assert rows["continuous"]["seed_steps_per_s"] == 5000.0  # its fastest of six runs
+    assert len(rows["continuous"]["rounds_seed_steps_per_s"]) == 6
+    assert rows["hybrid"]["peak_rss_mb"] == 60.0 and out["mode"] == "paired"
+    assert rows["hybrid"]["flops_vs_continuous"] == pytest.approx(0.8)
+    assert json.loads(capsys.readouterr().out)["cores"] == [3, 5]
+    with pytest.raises(ValueError, match="setup='hybrid'"):
+        bt.run_train_bench(bt.TrainBench(setup="hybrid", paired=True))
+    monkeypatch.setattr(bt.os, "sched_getaffinity", lambda pid: {0})
+    with pytest.raises(ValueError, match="needs 2 cores"):
+        bt.run_train_bench(bt.TrainBench(paired=True))
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
+    """The two processes of a pair overlap in time and each runs on its core alone; one
+    that writes much output is not held up until the other ends (a full pipe would)."""
+    import optdrive.bench_train as bt
+
+    child = (
+        "import json, os, sys, time; sys.stderr.write('x' * 2**20); t = time.time(); "
+        "time.sleep(1.0); "
+        "print(json.dumps({'results': [{'setup': sys.argv[1], 'seed_steps_per_s': t, "
+        "'peak_rss_mb': 1.0, 'affinity': sorted(os.sched_getaffinity(0))}]}))"
+    )
+    monkeypatch.setattr(bt, "_argv", lambda s, cmd, cores: [sys.executable, "-c", child, s])
+    a, b = sorted(os.sched_getaffinity(0))[:2]
+    got = bt._pair_in_subprocesses(("continuous", "hybrid"), (b, a), bt.TrainBench())
+    assert [r["setup"] for r in got] == ["continuous", "hybrid"]
+    assert [r["affinity"] for r in got] == [[b], [a]] and [r["cores"] for r in got] == [[b], [a]]
+    assert abs(got[0]["seed_steps_per_s"] - got[1]["seed_steps_per_s"]) < 0.9  # overlapping
+    fail = "import sys; print('boom', file=sys.stderr); raise SystemExit(3)"
+    monkeypatch.setattr(
+        bt,
+        "_argv",
+        lambda s, cmd, cores: [sys.executable, "-c", fail if s == "hybrid" else child, s],
+    )
+    with pytest.raises(RuntimeError, match="--setup hybrid failed:\nboom"):
+        bt._pair_in_subprocesses(("continuous", "hybrid"), (a, b), bt.TrainBench())
