@@ -136,3 +136,26 @@ def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
     )
     with pytest.raises(RuntimeError, match="--setup hybrid failed:\nboom"):
         bt._pair_in_subprocesses(("continuous", "hybrid"), (a, b), bt.TrainBench())
+
+
+def test_fill_makes_the_gradient_steps_sample_the_whole_buffer():
+    """--fill 1.0: the replay indices of the timed steps span every slot (as late in a long
+    run), not only those the bench's episodes wrote; writing goes on after the fill."""
+    import jax
+
+    from optdrive.bench_train import with_fill
+    from optdrive.train import TrainConfig, make_train
+
+    cfg = TrainConfig(setup="options", seeds=2, episodes=2, episode_steps=100,
+                      warmup_steps=100, buffer_size=4000)  # fmt: skip
+    tr = make_train(cfg)
+    ts = tr.init(jax.random.PRNGKey(0))
+    full, half = with_fill(ts, 1.0), with_fill(ts, 0.5)
+    assert full.seeds.buffer.size.tolist() == [4000, 4000]
+    assert half.seeds.buffer.size.tolist() == [2000, 2000]
+    assert half.seeds.buffer.ptr.tolist() == [2000, 2000]
+    idx, _ = tr.update_draws(full.seeds.buffer, jax.random.split(jax.random.PRNGKey(1), 2))
+    assert int(idx.max()) > 3000 and int(idx.min()) >= 0
+    full, _ = tr.episode(full)
+    assert full.seeds.buffer.size.tolist() == [4000, 4000]  # stays full
+    assert full.seeds.buffer.ptr.tolist() == [100, 100]  # wrote slots 0..99 again

@@ -51,6 +51,11 @@ class TrainBench:
     """Replay capacity per seed (sets the memory footprint)."""
     vehicles: int = 50
     """Vehicle array size N."""
+    fill: float = 0.0
+    """Fraction of each replay buffer counted as filled before the timed episodes (with
+    the zeros it was allocated with), so that the gradient steps sample from that much
+    memory, as late in a long run (1.0: a full buffer, the steady state of the paper's
+    300 episodes); 0: only what the bench's own episodes wrote."""
     cores: int = 1
     """CPU cores the process may use (pinned with sched_setaffinity); 0: leave as is."""
     paired: bool = False
@@ -92,6 +97,19 @@ def update_flops_per_row(learner, agent_cfg) -> float:
     return float(cost["flops"]) / (period * B)
 
 
+def with_fill(ts, fill: float):
+    """Training state whose replay buffers count the first `fill` of their slots as
+    filled (writing continues after them): what the gradient steps' sampling touches."""
+    import jax
+
+    buf = ts.seeds.buffer  # stacked over seeds: leaves (R, capacity, ...)
+    cap = jax.tree_util.tree_leaves(buf.data)[0].shape[1]
+    n = round(fill * cap)
+    size = buf.size.at[:].set(n)
+    ptr = buf.ptr.at[:].set(n % cap)
+    return ts.replace(seeds=ts.seeds.replace(buffer=buf.replace(size=size, ptr=ptr)))
+
+
 def bench_setup(setup: str, cmd: TrainBench) -> dict:
     import jax
 
@@ -109,7 +127,7 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
         n_vehicles=cmd.vehicles,
     )
     trainer = make_train(cfg)
-    ts = trainer.init(jax.random.PRNGKey(0))
+    ts = with_fill(trainer.init(jax.random.PRNGKey(0)), cmd.fill)
     t0 = time.perf_counter()
     episode = trainer.episode.lower(ts).compile()
     compile_s = time.perf_counter() - t0
@@ -136,6 +154,7 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
         "wall_s": wall,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "collisions": int(m["collisions"].sum()),
+        "buffer_fill": int(ts.seeds.buffer.size[0]),
         "update_flops_per_row": update_flops_per_row(trainer.learner, cfg.agent),
     }
 
@@ -234,6 +253,8 @@ def run_train_bench(cmd: TrainBench) -> dict:
     for name in ("seeds", "steps", "episode_steps", "buffer_size", "rounds"):
         if getattr(cmd, name) < 1:
             raise ValueError(f"{name}={getattr(cmd, name)}: must be >= 1")
+    if not 0.0 <= cmd.fill <= 1.0:
+        raise ValueError(f"fill={cmd.fill}: must be in [0, 1]")
     if cmd.paired and cmd.setup != "all":
         raise ValueError(f"paired with setup={cmd.setup!r}: pairs need setup='all'")
     if cmd.paired:  # each option setup beside continuous, one process per core, swapped
