@@ -159,3 +159,33 @@ def test_fill_makes_the_gradient_steps_sample_the_whole_buffer():
     full, _ = tr.episode(full)
     assert full.seeds.buffer.size.tolist() == [4000, 4000]  # stays full
     assert full.seeds.buffer.ptr.tolist() == [100, 100]  # wrote slots 0..99 again
+
+
+def test_an_interrupted_pair_leaves_no_child_running(monkeypatch, tmp_path):
+    """If the second process of a pair cannot start, the first is killed, not orphaned."""
+    import subprocess
+    import time
+
+    import optdrive.bench_train as bt
+
+    pidfile = tmp_path / "pid"
+    child = f"import os, time; open({str(pidfile)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
+    monkeypatch.setattr(bt, "_argv", lambda s, cmd, cores: [sys.executable, "-c", child, s])
+    real_popen = subprocess.Popen
+
+    def popen(argv, **kw):
+        if argv[-1] == "hybrid":  # fails once the first child is surely running
+            for _ in range(200):
+                if pidfile.exists() and pidfile.read_text():
+                    break
+                time.sleep(0.05)
+            raise OSError("cannot start the second child")
+        return real_popen(argv, **kw)
+
+    monkeypatch.setattr(bt.subprocess, "Popen", popen)
+    a = sorted(os.sched_getaffinity(0))[0]
+    with pytest.raises(OSError, match="second child"):
+        bt._pair_in_subprocesses(("continuous", "hybrid"), (a, a), bt.TrainBench())
+    time.sleep(0.5)
+    stat = f"/proc/{pidfile.read_text()}/stat"
+    assert not os.path.exists(stat) or open(stat).read().split()[2] == "Z"

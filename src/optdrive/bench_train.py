@@ -191,6 +191,8 @@ def _pair_in_subprocesses(setups: tuple[str, str], cores: tuple[int, int], cmd) 
         # parent reads only after the other child has ended
         files = [[stack.enter_context(tempfile.TemporaryFile("w+")) for _ in "oe"] for _ in setups]
         procs = []
+        # an interrupted bench leaves no child running on
+        stack.callback(lambda: [p.kill() for p in procs if p.poll() is None])
         for s, c, (out, err) in zip(setups, cores, files, strict=True):
             procs.append(subprocess.Popen(_argv(s, cmd, 0), stdout=out, stderr=err, text=True))
             # pinned from here (the child, with --cores 0, keeps it); it is still starting
