@@ -1,5 +1,10 @@
 """`optdrive bench safety`: random masters in every mode, and the IDM/MOBIL ego, on traffic
-from calm to dense; counts ego collisions, bound violations and lane changes per cell.
+from calm to dense; counts ego collisions, bound violations, collisions between other
+vehicles and lane changes per cell.
+
+Cells: road preset x traffic mix (sim.config.TRAFFIC_MIXES) x density, plus the cut-in
+scenario on each road (episodes of CUT_IN_STEPS, so that every environment meets the
+cut-in many times).
 
 With `--no-safety-too`, the same random masters also drive with the safety layer off
 (physical limits only, options unconstrained), so its effect is a measured figure.
@@ -22,13 +27,18 @@ import jax.numpy as jnp
 from optdrive.agents.idm_ego import idm_ego_action
 from optdrive.options.hierarchy import MODES, HierarchicalEnv, random_master
 from optdrive.sim import EnvParams, SimConfig
-from optdrive.sim.config import max_vehicles_for_density
+from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
+from optdrive.sim.road import ROAD_PRESETS
 
 BAND = 0.25
 """Leaving this distance (m) from the lane centre starts a lane change."""
 CENTRED = 0.05
 """Within this distance (m) of a lane centre the ego is centred (start and end times)."""
+CUT_IN_STEPS = 150
+"""Episode length (steps) of the cut-in cells: the cut-in is over within a few seconds."""
+ROADS = ("circuit", "hwsim")
+"""The road presets with curves (the paper's 3-lane highway of straight and curved parts)."""
 
 
 def _lane_and_offset(road, d):
@@ -48,7 +58,7 @@ def _cell_runner(env: Env, driver: str, steps: int):
         lane0, _ = _lane_and_offset(road, hs.sim.d[0])
         # tracker: (last centred lane, its step, lane change origin or -1, its start step)
         track0 = (lane0, zero, -jnp.ones((), jnp.int32), zero)
-        carry0 = (hs, track0, jnp.zeros(5, jnp.int32), 0.0)
+        carry0 = (hs, track0, jnp.zeros(6, jnp.int32), 0.0)
 
         def body(carry, k):
             hs, (c_lane, c_t, origin, t0), cnt, lc_time = carry
@@ -85,9 +95,10 @@ def _cell_runner(env: Env, driver: str, steps: int):
                 jnp.where(ended, -1, origin),
                 t0,
             )
-            add = jnp.stack(
-                [term, viol, start & ~ended, done_lc & ~ended, info["other_collisions"] > 0]
-            ).astype(jnp.int32)
+            oc = info["other_collisions"]
+            add = jnp.stack([term, viol, start & ~ended, done_lc & ~ended, oc > 0, oc]).astype(
+                jnp.int32
+            )
             return (hs2, track, cnt + add, lc_time), None
 
         carry, _ = jax.lax.scan(body, carry0, jax.random.split(k1, steps))
@@ -98,85 +109,143 @@ def _cell_runner(env: Env, driver: str, steps: int):
 
 @dataclass
 class SafetyBench:
-    """Safety of random masters (and the IDM/MOBIL ego) across traffic densities."""
+    """Safety of random masters (and the IDM/MOBIL ego) across roads, traffic and densities."""
 
     steps: int = 20_000
-    """Environment steps per driver (spread evenly over densities and environments)."""
-    densities: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0, 30.0)
+    """Environment steps per driver, spread evenly over the cells and their environments."""
+    densities: tuple[float, ...] = (2.0, 10.0, 20.0, 30.0, 40.0)
     """Traffic densities (vehicles / km / lane) of the cells."""
-    envs: int = 16
-    """Environments per density (the batch is envs x densities)."""
+    traffic: tuple[str, ...] = ("mixed",)
+    """Traffic mixes (see sim.config.TRAFFIC_MIXES): mixed, idm, rule, fast, spread; or all."""
+    roads: tuple[str, ...] = ROADS
+    """Road presets (circuit, hwsim, straight); each also gets a cut-in cell."""
+    cut_in: bool = True
+    """Add a cut-in scenario cell per road."""
+    envs: int = 8
+    """Environments per cell (at the default steps, each runs for a whole 5000-step episode
+    at --steps 2000000)."""
     drivers: tuple[str, ...] = field(default_factory=lambda: (*MODES, "idm"))
     """Which drivers: continuous, options, combined, hybrid, idm."""
     no_safety_too: bool = True
     """Also run the random masters with the safety layer off and report their collisions."""
-    road: str = "circuit"
-    """Road preset."""
     seed: int = 0
     json: bool = False
     """Print one JSON object instead of a table."""
 
 
-def run_safety_bench(cfg: SafetyBench) -> dict:
+def _check(cfg: SafetyBench) -> tuple[str, ...]:
+    """Validate `cfg`; returns the traffic mixes with 'all' expanded."""
     for d in cfg.drivers:
         if d not in (*MODES, "idm"):
             raise ValueError(f"drivers: {d!r} is not one of {(*MODES, 'idm')}")
-    if cfg.steps < 1 or cfg.envs < 1 or not cfg.densities:
-        raise ValueError(f"steps={cfg.steps}, envs={cfg.envs}, densities={cfg.densities}: bad")
+    traffic = tuple(TRAFFIC_MIXES) if "all" in cfg.traffic else tuple(cfg.traffic)
+    for m in traffic:
+        if m not in TRAFFIC_MIXES:
+            raise ValueError(f"traffic: {m!r} is not one of {(*TRAFFIC_MIXES, 'all')}")
+    for r in cfg.roads:
+        if r not in ROAD_PRESETS:
+            raise ValueError(f"roads: {r!r} is not one of {sorted(ROAD_PRESETS)}")
+    if cfg.steps < 1:
+        raise ValueError(f"steps={cfg.steps}: must be >= 1")
+    if cfg.envs < 1:
+        raise ValueError(f"envs={cfg.envs}: must be >= 1")
+    if not cfg.densities or not traffic or not cfg.roads:
+        raise ValueError("densities, traffic and roads: each needs at least one value")
     if min(cfg.densities) < 0:
         raise ValueError(f"densities={cfg.densities}: a density must be >= 0")
-    base = SimConfig(road=cfg.road)
-    n = max(max_vehicles_for_density(base, max(cfg.densities)), 2)
-    env = Env(SimConfig(road=cfg.road, n_vehicles=n), EnvParams(density_max=max(cfg.densities)))
-    nd = len(cfg.densities)
-    batch = nd * cfg.envs
-    t_steps = max(1, cfg.steps // batch)
-    dens = jnp.repeat(jnp.asarray(cfg.densities, jnp.float32), cfg.envs)
+    return traffic
+
+
+def _groups(cfg: SafetyBench, road: str, traffic: tuple[str, ...]):
+    """[(env, cell labels [(scenario, traffic, density)], per-cell EnvParams)] of one road.
+
+    One group per density, its arrays sized for that density (a calm road does not pay
+    for the vehicles of a dense one), and one for the cut-in scenario.
+    """
+    base = SimConfig(road=road)
+    groups = []
+    for x in cfg.densities:
+        n = max(max_vehicles_for_density(base, x), 2)
+        env = Env(SimConfig(road=road, n_vehicles=n), EnvParams(density_min=x, density_max=x))
+        p = env.default_params.replace(density_min=x, density_max=x)
+        groups.append(
+            (env, [("random", m, float(x)) for m in traffic], [traffic_mix(p, m) for m in traffic])
+        )
+    if cfg.cut_in:
+        cut = Env(SimConfig(road=road, n_vehicles=2, scenario="cut_in"))
+        p = cut.default_params.replace(max_steps=CUT_IN_STEPS)
+        groups.append((cut, [("cut_in", "-", 0.0)], [p]))
+    return groups
+
+
+def _batched(per_cell, envs: int, layer: float):
+    """Stack per-cell EnvParams into one batch (cells x envs,) with safety_layer set."""
+    rows = [p.replace(safety_layer=layer) for p in per_cell for _ in range(envs)]
+    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(xs), *rows)
+
+
+def run_safety_bench(cfg: SafetyBench) -> dict:
+    traffic = _check(cfg)
+    groups = [g for r in cfg.roads for g in _groups(cfg, r, traffic)]
+    n_cells = sum(len(labels) for _, labels, _ in groups)
+    t_steps = max(1, cfg.steps // (n_cells * cfg.envs))
     runs = [(d, 1.0) for d in cfg.drivers]
     if cfg.no_safety_too:
         runs += [(d, 0.0) for d in cfg.drivers if d != "idm"]
     cells, t0 = [], time.perf_counter()
-    for driver, layer in runs:
-        params = jax.vmap(
-            lambda x, layer=layer: env.default_params.replace(
-                density_min=x, density_max=x, safety_layer=layer
-            )
-        )(dens)
-        keys = jax.random.split(jax.random.PRNGKey(cfg.seed), batch)
-        cnt, lc_time = jax.device_get(_cell_runner(env, driver, t_steps)(keys, params))
-        for i, density in enumerate(cfg.densities):
-            sl = slice(i * cfg.envs, (i + 1) * cfg.envs)
-            c = cnt[sl].sum(0)
-            done = int(c[3])
-            cells.append(
-                {
-                    "driver": driver,
-                    "safety_layer": bool(layer),
-                    "density": float(density),
-                    "steps": int(t_steps * cfg.envs),
-                    "ego_collisions": int(c[0]),
-                    "bound_violations": int(c[1]),
-                    "lane_changes_started": int(c[2]),
-                    "lane_changes_completed": done,
-                    "mean_lane_change_s": float(lc_time[sl].sum() / done) if done else None,
-                    "steps_with_other_collisions": int(c[4]),
-                }
-            )
+    for gi, (env, labels, per_cell) in enumerate(groups):
+        runners = {}  # one compiled program per driver: the safety layer is a traced param
+        for driver, layer in runs:
+            if driver not in runners:
+                runners[driver] = _cell_runner(env, driver, t_steps)
+            params = _batched(per_cell, cfg.envs, layer)
+            key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), gi)
+            keys = jax.random.split(key, len(labels) * cfg.envs)
+            cnt, lc_time = jax.device_get(runners[driver](keys, params))
+            for i, (scenario, mix, density) in enumerate(labels):
+                sl = slice(i * cfg.envs, (i + 1) * cfg.envs)
+                c = cnt[sl].sum(0)
+                done = int(c[3])
+                cells.append(
+                    {
+                        "driver": driver,
+                        "safety_layer": bool(layer),
+                        "road": env.config.road,
+                        "scenario": scenario,
+                        "traffic": mix,
+                        "density": density,
+                        "vehicles": env.config.n_vehicles,
+                        "steps": int(t_steps * cfg.envs),
+                        "ego_collisions": int(c[0]),
+                        "bound_violations": int(c[1]),
+                        "lane_changes_started": int(c[2]),
+                        "lane_changes_completed": done,
+                        "mean_lane_change_s": float(lc_time[sl].sum() / done) if done else None,
+                        "steps_with_other_collisions": int(c[4]),
+                        "other_collisions": int(c[5]),
+                    }
+                )
     safe_cells = [c for c in cells if c["safety_layer"]]
     off = [c for c in cells if not c["safety_layer"]]
+
+    def total(cs, k):
+        return sum(c[k] for c in cs)
+
     out = {
         "benchmark": "safety",
-        "steps_per_driver": int(t_steps * batch),
-        "vehicles": n,
-        "road": cfg.road,
+        "steps_per_driver": int(t_steps * cfg.envs * n_cells),
+        "steps_per_cell": int(t_steps * cfg.envs),
+        "steps_per_env": t_steps,
+        "roads": list(cfg.roads),
+        "traffic": list(traffic),
+        "densities": [float(x) for x in cfg.densities],
         "wall_s": time.perf_counter() - t0,
-        "ego_collisions_with_safety": sum(c["ego_collisions"] for c in safe_cells),
-        "bound_violations_with_safety": sum(c["bound_violations"] for c in safe_cells),
-        "ego_collisions_without_safety": sum(c["ego_collisions"] for c in off) if off else None,
+        "ego_collisions_with_safety": total(safe_cells, "ego_collisions"),
+        "bound_violations_with_safety": total(safe_cells, "bound_violations"),
+        "other_collisions_with_safety": total(safe_cells, "other_collisions"),
+        "ego_collisions_without_safety": total(off, "ego_collisions") if off else None,
         "collisions_per_1000_steps_without_safety": (
-            1000.0 * sum(c["ego_collisions"] for c in off) / sum(c["steps"] for c in off)
-            if off
-            else None
+            1000.0 * total(off, "ego_collisions") / total(off, "steps") if off else None
         ),
         "cells": cells,
     }
@@ -189,33 +258,34 @@ def run_safety_bench(cfg: SafetyBench) -> dict:
 
 def _table(out):
     cols = [
-        ("driver", 10),
-        ("safety_layer", 6),
-        ("density", 7),
-        ("steps", 9),
-        ("ego_collisions", 9),
-        ("bound_violations", 9),
-        ("lane_changes_started", 9),
-        ("lane_changes_completed", 9),
-        ("mean_lane_change_s", 9),
+        ("driver", "driver", 10),
+        ("safety_layer", "safety", 6),
+        ("road", "road", 7),
+        ("traffic", "traffic", 7),
+        ("density", "density", 7),
+        ("steps", "steps", 8),
+        ("ego_collisions", "crashes", 7),
+        ("bound_violations", "bound_viol", 10),
+        ("other_collisions", "other_coll", 10),
+        ("lane_changes_started", "lc_start", 8),
+        ("lane_changes_completed", "lc_done", 8),
+        ("mean_lane_change_s", "lc_time_s", 9),
     ]
-    heads = ["driver", "safety", "density", "steps", "crashes", "bound_viol", "lc_start", "lc_done"]
-    print(
-        f"{out['steps_per_driver']:,} steps per driver, {out['vehicles']} vehicles, {out['road']}"
-    )
-    print(" ".join(f"{h:>{w}s}" for h, (_, w) in zip(heads + ["lc_time_s"], cols, strict=True)))
+    print(f"{out['steps_per_driver']:,} steps per driver ({out['steps_per_env']} per environment)")
+    print(" ".join(f"{h:>{w}s}" for _, h, w in cols))
     for c in out["cells"]:
-        cells = []
-        for k, w in cols:
-            v = c[k]
+        row = []
+        for k, _, w in cols:
+            v = "cut_in" if k == "traffic" and c["scenario"] == "cut_in" else c[k]
             if isinstance(v, float):
-                cells.append(f"{v:>{w}.2f}")
+                row.append(f"{v:>{w}.2f}")
             else:
-                cells.append(f"{'-' if v is None else v!s:>{w}s}")
-        print(" ".join(cells))
+                row.append(f"{'-' if v is None else v!s:>{w}s}")
+        print(" ".join(row))
     print(
         f"with safety: {out['ego_collisions_with_safety']} ego collisions, "
-        f"{out['bound_violations_with_safety']} bound violations; without: "
+        f"{out['bound_violations_with_safety']} bound violations, "
+        f"{out['other_collisions_with_safety']} collisions between other vehicles; without: "
         f"{out['ego_collisions_without_safety']} ego collisions "
         f"({out['collisions_per_1000_steps_without_safety']} per 1000 steps)"
     )

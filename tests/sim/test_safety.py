@@ -36,7 +36,12 @@ def random_state(rng, n=16):
         np.zeros(n, np.int32),
     )
     arrays[5][0] = True
-    return make_state(ROAD, *(np.asarray(x) for x in arrays))
+    state = make_state(ROAD, *(np.asarray(x) for x in arrays))
+    # lane changes under way: target lanes and headings (lateral motion) of every kind
+    return state.replace(
+        target_lane=jnp.asarray(rng.integers(0, ROAD.n_lanes, n), jnp.int32),
+        gamma=jnp.asarray(rng.uniform(-0.03, 0.03, n), jnp.float32),
+    )
 
 
 def reference_bounds(state):
@@ -57,11 +62,20 @@ def reference_bounds(state):
         ahead = ds >= 0
         vf, vl = (ve, x.v[j]) if ahead else (x.v[j], ve)
         fails = min(gap, gap + (vl**2 - vf**2) / (2 * b)) < xs
-        if abs(x.d[j] - de) < half_w:
+        overlap = abs(x.d[j] - de) < half_w
+        # about to share the band: its path to its target lane's centre, or where its
+        # lateral speed takes it while the ego brakes to a stop, crosses the band
+        target = (x.target_lane[j] + 0.5) * ROAD.lane_width
+        reach = x.d[j] + x.v[j] * np.sin(x.gamma[j]) * ve / b
+        entering = any(
+            min(x.d[j], e) < de + half_w and max(x.d[j], e) > de - half_w for e in (target, reach)
+        )
+        if overlap or entering:
             if ahead:
                 v_hi = min(v_hi, np.sqrt(max(0, 2 * b * (gap - xs) + x.v[j] ** 2)))
             else:
                 v_lo = max(v_lo, np.sqrt(max(0, x.v[j] ** 2 - 2 * b * (gap - xs))))
+        if overlap:
             if fails:  # inside its band: no lateral move towards it
                 if x.d[j] > de:
                     d_hi = min(d_hi, max(x.d[j] - half_w, de))
@@ -222,3 +236,63 @@ def test_no_collision_after_a_tracking_error_at_a_curve_entry(seed):
     lateral obstacle, the learner's next steer to the right hit it. Any actions now: safe."""
     actions = jax.random.uniform(jax.random.PRNGKey(seed), (30, 2), minval=-1.0, maxval=1.0)
     assert not bool(_INTRUSION(actions, jax.random.PRNGKey(seed + 1)))
+
+
+def _merge_case(name):
+    """A recorded state 45 steps before an ego collision and the 60 actions that followed.
+
+    Recorded on the old code (issue 16): a uniformly random continuous master on the
+    circuit at 30 vehicles / km / lane of IDM / MOBIL traffic (131 vehicles), 64 envs from
+    split(PRNGKey(12345), 64); envs 7 and 20 collided at steps 4255 and 4599."""
+    from optdrive.sim.env import Env
+    from optdrive.sim.state import SimState
+
+    env = Env(SimConfig(road="circuit", n_vehicles=131))
+    with np.load(Path(__file__).parent / "data" / "merge_beside_ego.npz") as f:
+        arrays = {k.split("/")[1]: jnp.asarray(f[k]) for k in f.files if k.startswith(name)}
+    actions = arrays.pop("actions")
+    state = env.with_bounds(SimState(**arrays), env.default_params)
+    return env, state, actions
+
+
+@pytest.mark.parametrize("name", ["env7", "env20"])
+def test_no_collision_when_a_slow_car_merges_beside_the_ego(name):
+    """Regression (issue 16): the ego at 16-19 m/s in the middle lane, a car at 5-7 m/s in
+    the right lane steering into it 11 m ahead or alongside. The merging car used to go on
+    (it aborted only once alongside) and the ego's bounds ignored it until the boxes
+    overlapped, its speed bound still +8 m/s 5.5 m behind it. Now the car turns back while
+    the braking criterion with the ego fails, and the ego brakes for it as a leader."""
+    env, state, actions = _merge_case(name)
+    params = env.default_params
+
+    @jax.jit
+    def rollout(state):
+        def body(st, a):
+            _, st, _, term, _, info = env.step_env(jax.random.PRNGKey(0), st, a, params)
+            return st, (term, info["other_collisions"], st.bounds[1])
+
+        return jax.lax.scan(body, state, actions)[1]
+
+    term, other, _ = (np.asarray(x) for x in rollout(state))
+    assert not term.any(), f"ego collision at step {int(np.argmax(term))} of the replay"
+    assert other.sum() == 0
+
+
+def test_a_car_steering_into_the_ego_lane_bounds_its_speed_before_overlapping():
+    """A slow car 20 m ahead in the next lane, its boxes clear of the ego's band: keeping
+    its lane it does not bound the ego's speed; signalling the ego's lane (target lane), or
+    drifting towards it (heading: 2.4 m in the 4 s the ego needs to stop), it counts as a
+    leader at once."""
+    base = _pair(3.8 + 3.6, gap_s=25.0, v_ego=20.0, v_other=6.0)  # ego lane 1, it lane 2
+    base = base.replace(target_lane=jnp.asarray([1, 2], jnp.int32))
+    free = np.asarray(_bounds(base))
+    assert free[1] > 5.0
+    signal = base.replace(target_lane=jnp.asarray([1, 1], jnp.int32))
+    drift = base.replace(gamma=jnp.asarray([0.0, -0.1], jnp.float32))
+    for st in (signal, drift):
+        got = np.asarray(_bounds(st))
+        assert got[1] < -5.0  # 20 m/s behind a 6 m/s leader 20 m ahead: brake
+        np.testing.assert_allclose(got, reference_bounds(st), atol=2e-3)
+    # moving away from the ego it does not count
+    away = base.replace(gamma=jnp.asarray([0.0, 0.1], jnp.float32))
+    assert np.asarray(_bounds(away))[1] > 5.0

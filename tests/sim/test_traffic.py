@@ -65,6 +65,8 @@ def _targets(vehicles, params=P):
 
 
 EGO_FAR = {"s": 1500.0, "lane": 2, "v": 25.0}
+LAX_CRITERION = {"brake_b": 1e4, "x_safe": 0.5}
+"""A braking criterion that passes any positive gap (to test MOBIL's own checks alone)."""
 SLOW = {"s": 530.0, "lane": 0, "v": 15.0, "v_des": 15.0}
 
 
@@ -77,10 +79,13 @@ def test_mobil_refuses_when_new_follower_would_brake_harder_than_b_safe():
     me = {"s": 500.0, "lane": 0, "v": 25.0, "v_des": 30.0}
     fast = {"s": 480.0, "lane": 1, "v": 35.0, "v_des": 35.0}
     assert _targets([EGO_FAR, me, SLOW, fast])[1] == 0
-    # an impolite driver (p = 0) still refuses; with a lax b_safe it changes: b_safe decides
+    # an impolite driver (p = 0) still refuses; with a lax b_safe (and a lax braking
+    # criterion, which refuses this gap too) it changes: b_safe decides
     selfish = P.replace(mobil_p=0.0)
     assert _targets([EGO_FAR, me, SLOW, fast], selfish)[1] == 0
-    assert _targets([EGO_FAR, me, SLOW, fast], selfish.replace(mobil_b_safe=1e4))[1] == 1
+    assert _targets([EGO_FAR, me, SLOW, fast], selfish.replace(**LAX_CRITERION))[1] == 0
+    lax = selfish.replace(mobil_b_safe=1e4, **LAX_CRITERION)
+    assert _targets([EGO_FAR, me, SLOW, fast], lax)[1] == 1
 
 
 def test_mobil_keeps_right_on_a_free_road():
@@ -95,8 +100,11 @@ def test_mobil_refuses_to_merge_behind_a_straddling_vehicle_it_cannot_follow():
     straddler = {"s": 507.0, "d": 3.7, "v": 17.0, "target_lane": 0}
     beside = {"s": 500.0, "lane": 2, "v": 27.0}  # the ego, blocking the escape to the left
     assert _targets([beside, me, straddler])[1] == 1
-    # only the own-braking check stops it: with a lax b_safe it merges right
-    assert _targets([beside, me, straddler], P.replace(mobil_b_safe=1e4))[1] == 0
+    # the own-braking check stops it (as does the braking criterion): lax in both, it
+    # merges right
+    assert _targets([beside, me, straddler], P.replace(**LAX_CRITERION))[1] == 1
+    assert _targets([beside, me, straddler], P.replace(mobil_b_safe=1e4))[1] == 1
+    assert _targets([beside, me, straddler], P.replace(mobil_b_safe=1e4, **LAX_CRITERION))[1] == 0
 
 
 def test_simultaneous_merges_into_one_lane_give_way_to_the_left_move():
@@ -117,6 +125,36 @@ def test_lane_change_aborts_when_target_lane_fills_alongside():
     far = {"s": 1500.0, "lane": 2, "v": 25.0}
     assert _targets([far, me, other])[1] == 0
     assert _targets([far, me, {**other, "s": 1000.0}])[1] == 1
+
+
+def test_lane_change_turns_back_when_the_braking_criterion_with_the_target_lane_fails():
+    """Issue 16: a slow car half-way into the next lane (centre not yet across) goes on only
+    while the braking criterion holds with that lane's follower: a car 25 m behind at
+    18 m/s against its 6 m/s fails it (25 + (36 - 324) / 10 < 5), so it steers back; the
+    same follower at 9 m/s passes it. No vehicle alongside: the old rule saw nothing."""
+    me = {"s": 500.0, "d": 2.6, "v": 6.0, "v_des": 6.0, "target_lane": 1}
+    behind = {"s": 475.0, "lane": 1, "v": 18.0}
+    far = {"s": 1500.0, "lane": 2, "v": 25.0}
+    assert _targets([far, me, behind])[1] == 0
+    assert _targets([far, me, {**behind, "v": 9.0}])[1] == 1
+    # once its centre is across, it completes the change (the follower brakes for it)
+    assert _targets([far, {**me, "d": 3.7}, behind])[1] == 1
+
+
+def test_no_lane_change_starts_while_the_braking_criterion_with_the_target_lane_fails():
+    """MOBIL's own check is IDM's braking; at jam speeds IDM accepts gaps below x_safe.
+    Behind a stopped car at 2 m/s, MOBIL wants the next lane with its leader 4.0 m ahead
+    (IDM brakes 1.7 m/s^2 there), which the braking criterion refuses (4.0 < x_safe = 5);
+    at 5.5 m it starts."""
+    me = {"s": 500.0, "lane": 0, "v": 2.0, "v_des": 30.0}
+    stopped = {"s": 507.0, "lane": 0, "v": 0.0, "v_des": 0.0}
+    left = {"s": 508.5, "lane": 1, "v": 2.0, "v_des": 2.0}
+    far = {"s": 1500.0, "lane": 2, "v": 25.0}
+    assert _targets([far, me, stopped, left])[1] == 0
+    assert _targets([far, me, stopped, {**left, "s": 510.0}])[1] == 1
+    # MOBIL alone (the criterion made lax) would start the change at 4.0 m
+    lax = P.replace(x_safe=3.0)
+    assert _targets([far, me, stopped, left], lax)[1] == 1
 
 
 def test_overtaking_benchmark_vehicle_keeps_its_lane_and_the_idm_ego_passes_it():

@@ -263,6 +263,44 @@ def validate_params(config: SimConfig, params: EnvParams) -> None:
         )
 
 
+TRAFFIC_MIXES = {
+    "mixed": {},
+    "idm": {"rule_frac_min": 0.0, "rule_frac_max": 0.0},
+    "rule": {"rule_frac_min": 1.0, "rule_frac_max": 1.0},
+    "fast": {
+        "rule_frac_min": 1.0,
+        "rule_frac_max": 1.0,
+        "rule_slow_lo": 1.0,
+        "rule_slow_hi": 4.0,
+        "rule_normal_lo": 1.0,
+        "rule_normal_hi": 4.0,
+        "rule_fast_lo": 1.0,
+        "rule_fast_hi": 4.0,
+    },
+    "spread": {
+        "rule_frac_min": 0.5,
+        "rule_frac_max": 1.0,
+        "rule_slow_lo": -18.0,
+        "rule_slow_hi": -10.0,
+        "rule_fast_lo": 3.0,
+        "rule_fast_hi": 8.0,
+    },
+}
+"""Named traffic mixes: EnvParams fields that differ from the defaults.
+
+mixed: the defaults (30-70 % rule-based drivers of the three speed types, the rest IDM /
+MOBIL at the limit); idm: IDM / MOBIL only; rule: rule-based only; fast: rule-based only,
+every one wanting 1-4 m/s above the limit (frequent overtaking); spread: 50-100 %
+rule-based, slow ones 10-18 m/s below the limit and fast ones 3-8 m/s above it."""
+
+
+def traffic_mix(params: EnvParams, name: str) -> EnvParams:
+    """`params` with the traffic mix `name` (one of TRAFFIC_MIXES) applied."""
+    if name not in TRAFFIC_MIXES:
+        raise ValueError(f"traffic={name!r}: must be one of {sorted(TRAFFIC_MIXES)}")
+    return params.replace(**TRAFFIC_MIXES[name])
+
+
 def max_vehicles_for_density(config: SimConfig, density: float) -> int:
     """Array size needed for `density` (vehicles / km / lane), the ego included."""
     return 1 + int(math.floor(density * config.n_lanes * config.road_length / 1000.0 + 0.5))

@@ -39,6 +39,30 @@ def gap_scale(road: Road) -> float:
     return float(1.0 - abs(road.seg_kappa).max() * 0.5 * road.width)
 
 
+def entering_band(road: Road, state: SimState, de, half_w, horizon):
+    """(N,) bool: vehicles whose lateral motion may bring their box into the ego's band.
+
+    The band is |d - de| < half_w (N,) (m), the lateral overlap of two boxes. A vehicle
+    enters it where the lateral path it is committed to crosses the band:
+    - its intention: the segment from its d to the centre of its target lane (a vehicle
+      steering into the ego's lane, the way a turn signal shows it);
+    - its motion: the segment from its d to d + v sin(gamma) * horizon (s), where it gets
+      at its present lateral speed within the time the ego needs to brake to a stop
+      (horizon = v_ego / b; e.g. one still turning back from an aborted lane change).
+    This is the paper's worst case for the braking criterion (De Cooman et al. 2023: the
+    leader may brake as hard as it can at any moment) applied to lateral motion: a vehicle
+    may complete any lateral motion it has started or signalled, so it is treated as a
+    leader or follower of the ego before the boxes overlap, not only once they do.
+    """
+    tgt = road.lane_center(state.target_lane)
+    reach = state.d + state.v * jnp.sin(state.gamma) * horizon
+
+    def crosses(a, b):
+        return (jnp.minimum(a, b) < de + half_w) & (jnp.maximum(a, b) > de - half_w)
+
+    return crosses(state.d, tgt) | crosses(state.d, reach)
+
+
 def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     """Action bounds of the ego (vehicle 0): (dv_lo, dv_hi, dd_lo, dd_hi), each () (m/s, m).
 
@@ -47,9 +71,10 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     ego's (v, d), only the terms that depend on the ego are then batched, not every
     per-vehicle one.
 
-    - dv_hi: below the speed that keeps the criterion with every visible, laterally
-      overlapping leader, and with a stationary lane-wide obstacle at d_max (occlusion).
-    - dv_lo: the ego as leader of every visible, laterally overlapping follower.
+    - dv_hi: below the speed that keeps the criterion with every visible leader that
+      overlaps the ego's lateral band or is about to (`entering_band`), and with a
+      stationary lane-wide obstacle at d_max (occlusion).
+    - dv_lo: the ego as leader of every such visible follower.
     - dd_lo, dd_hi: the lateral interval free of non-overlapping vehicles with which the
       criterion fails (side by side included), inside the road edges, and not towards an
       overlapping vehicle with which it fails.
@@ -68,9 +93,11 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     gap = jnp.abs(ds) - 0.5 * (le + state.length)
     half_w = 0.5 * (we + state.width) + params.margin_d
     overlap = jnp.abs(state.d - de) < half_w
+    # for the speed bounds, also those about to share the ego's band (see below)
+    longitudinal = overlap | entering_band(road, state, de, half_w, ve / b)
     ahead = ds >= 0.0
 
-    lead = visible & overlap & ahead
+    lead = visible & longitudinal & ahead
     v_hi = jnp.min(jnp.where(lead, max_follower_speed(gap, state.v, b, xs), BIG))
     occluded = max_follower_speed(d_max - 0.5 * le, 0.0, b, xs)
     v_hi = jnp.where(on, jnp.minimum(v_hi, occluded), v_hi)
@@ -78,7 +105,7 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     dv_hi = jnp.minimum(v_hi - margin_v, params.v_max) - ve
     dv_hi = jnp.maximum(dv_hi, -ve)  # cannot brake below standstill
 
-    foll = visible & overlap & ~ahead
+    foll = visible & longitudinal & ~ahead
     v_lo = jnp.max(jnp.where(foll, min_leader_speed(gap, state.v, b, xs), 0.0))
     dv_lo = jnp.where(v_lo > 0.0, v_lo + params.margin_v, 0.0) - ve
     dv_lo = jnp.maximum(dv_lo, -ve)

@@ -3,7 +3,10 @@
 Both are deterministic. Longitudinally both follow IDM towards their own desired speed;
 laterally IDM vehicles decide with MOBIL and rule-based ones with simple rules (overtake
 a slower leader when the left lane is free, return right when the right lane is free).
-A lane change runs to the target lane's centre before a new decision is taken.
+A lane change runs to the target lane's centre before a new decision is taken, and it is
+safe for the whole manoeuvre: until the vehicle's centre is across, the braking criterion
+must hold with the target lane's leader and follower (the ego included) at every step, or
+the vehicle steers back (`target_lane_clear`).
 Outputs are the low-level references (dv, dd) that every vehicle's controllers track.
 """
 
@@ -150,6 +153,22 @@ def rule_decisions(road: Road, params, state: SimState, nb: LaneNeighbours):
     return go_left, go_right
 
 
+def target_lane_clear(params, state: SimState, nb: LaneNeighbours, lane):
+    """(N,) bool: the braking criterion holds with the leader and the follower in `lane` (N,).
+
+    Neighbours are the lane's occupants (box or target lane, see neighbours.occupancy), so a
+    vehicle alongside (gap < 0) or merging into that lane from its other side fails it too.
+    """
+    rows = jnp.arange(state.n)
+    b, xs, v = params.brake_b, params.x_safe, state.v
+    lg, fg = nb.lead_gap[rows, lane], nb.foll_gap[rows, lane]
+    vl = _take(v, nb.lead_idx[rows, lane])
+    vf = _take(v, nb.foll_idx[rows, lane])
+    ok_lead = (lg >= 0.5 * BIG) | braking_ok(lg, v, vl, b, xs)
+    ok_foll = (fg >= 0.5 * BIG) | braking_ok(fg, vf, v, b, xs)
+    return ok_lead & ok_foll
+
+
 def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     """References of every vehicle under its own policy: (dv, dd, target_lane), each (N,).
 
@@ -177,11 +196,12 @@ def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     )
     right = right & clear
     new_tgt = jnp.clip(tgt + left.astype(jnp.int32) - right.astype(jnp.int32), 0, n_lanes - 1)
-    # Abort a lane change whose target lane became occupied alongside (gap < 0) before the
-    # vehicle's centre crossed into it: steer back to the lane it came from.
-    alongside = (nb.lead_gap[rows, new_tgt] < 0.0) | (nb.foll_gap[rows, new_tgt] < 0.0)
-    abort = ~centred & (centre_lane != new_tgt) & alongside
-    new_tgt = jnp.where(abort, centre_lane, new_tgt)
+    # A lane change is safe for the whole manoeuvre, not only when it starts: until the
+    # vehicle's centre has crossed into the target lane, it keeps the braking criterion with
+    # that lane's leader and follower (the ego included) at every step, and where it fails
+    # it does not start, or steers back to the lane its centre is still in.
+    ok = target_lane_clear(params, state, nb, new_tgt)
+    new_tgt = jnp.where((centre_lane != new_tgt) & ~ok, centre_lane, new_tgt)
 
     # longitudinal: IDM towards the leader in the current and (if changing) target lane
     free = idm_free(state.v, state.v_des, params)
