@@ -121,13 +121,17 @@ def overtaking(key, road: Road, config, params) -> SimState:
 
 
 def cut_in(key, road: Road, config, params) -> SimState:
-    """The ego at 28 m/s in the rightmost lane; 25 m ahead in the next lane a vehicle at 24 m/s
-    steers into the ego's lane at once (needs >= 2 lanes)."""
+    """The ego at 28 m/s in the rightmost lane; 35 m ahead in the next lane a vehicle at 24 m/s
+    steers into the ego's lane at once (needs >= 2 lanes).
+
+    35 m is about the closest cut-in the braking criterion allows the traffic (a bumper gap of
+    30-31 m: 30 + (24^2 - 28^2) / 2b = 9 m >= x_safe); at 25 m the vehicle would turn back,
+    as traffic lane changes keep the criterion with the ego (sim.traffic)."""
     n = config.n_vehicles
     idx = jnp.arange(n)
     length, width = _sizes(key, params, n)
     valid = idx < 2
-    s = jnp.where(idx == 1, 25.0, 0.0) + 0.0 * idx
+    s = jnp.where(idx == 1, 35.0, 0.0) + 0.0 * idx
     v = jnp.where(idx == 0, 28.0, 24.0) + 0.0 * idx
     kind = jnp.where(idx == 0, EGO, IDM)
     lane = jnp.where(idx == 1, min(1, road.n_lanes - 1), 0)
