@@ -289,10 +289,10 @@ def test_a_car_steering_into_the_ego_lane_bounds_its_speed_before_overlapping():
     assert free[1] > 5.0
     signal = base.replace(target_lane=jnp.asarray([1, 1], jnp.int32))
     drift = base.replace(gamma=jnp.asarray([0.0, -0.1], jnp.float32))
-    for st in (signal, drift):
-        got = np.asarray(_bounds(st))
+    for state in (signal, drift):
+        got = np.asarray(_bounds(state))
         assert got[1] < -5.0  # 20 m/s behind a 6 m/s leader 20 m ahead: brake
-        np.testing.assert_allclose(got, reference_bounds(st), atol=2e-3)
+        np.testing.assert_allclose(got, reference_bounds(state), atol=2e-3)
     # moving away from the ego it does not count
     away = base.replace(gamma=jnp.asarray([0.0, 0.1], jnp.float32))
     assert np.asarray(_bounds(away))[1] > 5.0

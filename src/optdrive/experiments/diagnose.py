@@ -1,0 +1,361 @@
+"""Why the option policies do not overtake: measurements before any fix (issue 17).
+
+`python -m optdrive.experiments.diagnose --out docs/results/diagnosis` writes
+`diagnosis.json` and `diagnosis.md` with:
+
+1. Scripted option sequences (options mode, one option at a time) and their discounted
+   returns (gamma = 0.99) and mean reward per step under the environment's reward:
+   - `follow`: never change lanes; speed up to the limit where it is safe (vel_up, else
+     maintain, else vel_down, else emergency);
+   - `overtake`: the same, plus lane_left when a slower leader blocks the ego, and
+     lane_right once the lane to the right is free of a blocking leader.
+   On the overtaking benchmark and from initial states of the training traffic.
+2. How often the lane changes are open at decision states (no option running), per
+   density, with the reasons when they are not: no lane on that side, too slow, the speed
+   bound now (the ego must brake: v_T = v lies above the Delta-v upper bound), a vehicle
+   beside now (lateral bound), or the target state on the way (the interpolated states).
+   Counted over all decision states and over those where a slower leader blocks the ego.
+3. The training traffic against the tests: desired speeds of the traffic and how often
+   the ego meets a leader slow enough that overtaking could pay.
+
+Not measured here (they need instrumented training runs): lane changes started and
+completed per seed during training, and the Q-values of the lane changes over training.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+from optdrive.options.core import LL, LR, VD, VI, E, M
+from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.config import max_vehicles_for_density
+from optdrive.sim.env import Env
+from optdrive.sim.state import IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
+
+BLOCK_GAP = 80.0
+"""A leader closer than this (bumper gap, m) ..."""
+BLOCK_DV = 2.0
+"""... and slower than the limit by more than this (m/s) blocks the ego."""
+REASONS = ("open", "no_lane", "too_slow", "speed_now", "beside_now", "on_the_way")
+
+
+def _leader(road, sim, lane):
+    """Bumper gap (m) and speed (m/s) of the nearest vehicle ahead whose centre is in `lane`."""
+    ds = road.delta_s(sim.s[0], sim.s)
+    others = sim.valid & (jnp.arange(sim.n) != 0)
+    m = others & (road.lane_of(sim.d) == lane) & (ds >= 0.0)
+    gap = jnp.where(m, ds - 0.5 * (sim.length + sim.length[0]), 1e6)
+    j = jnp.argmin(gap)
+    return gap[j], jnp.where(gap[j] < 1e6, sim.v[j], 1e6)
+
+
+def scripted_act(he: HierarchicalEnv, script: str):
+    """act(hs, params) -> option id (options mode) of the `follow` or `overtake` script."""
+    road = he.env.road
+
+    def blocked(sim, lane, params):
+        gap, vl = _leader(road, sim, lane)
+        return (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
+
+    def act(hs, params):
+        mask = he.action_mask(hs)
+        sim = hs.sim
+        v, lane = sim.v[0], road.lane_of(sim.d[0])
+        # longitudinal preference: up to the limit, else hold, else slow down, else brake
+        up = v < params.speed_limit - 0.5 * he.oparams.delta_v
+        score = jnp.zeros(6).at[E].set(1.0).at[VD].set(2.0).at[M].set(3.0)
+        score = score.at[VI].set(jnp.where(up, 4.0, 0.5))
+        if script == "overtake":
+            go_left = blocked(sim, lane, params)
+            go_right = (lane > 0) & ~blocked(sim, jnp.maximum(lane - 1, 0), params)
+            score = score.at[LL].set(jnp.where(go_left, 5.0, 0.0))
+            score = score.at[LR].set(jnp.where(go_right & ~go_left, 5.0, 0.0))
+        return jnp.argmax(jnp.where(mask, score, -1.0)).astype(jnp.int32)
+
+    return act
+
+
+def lane_change_reasons(he: HierarchicalEnv, hs):
+    """Reason index (2,) into REASONS for lane_left and lane_right in `hs` (options mode)."""
+    st, sim, op = hs.status, hs.sim, he.oparams
+    v, d = sim.v[0], sim.d[0]
+    dv_lo, dv_hi, dd_lo, dd_hi = sim.bounds
+    tol = 1e-4
+    out = []
+    for o in (LL, LR):
+        step = st.d_t[o] - d
+        no_lane = jnp.abs(step) < op.eps_c
+        slow = v < op.v_min
+        speed_now = (0.0 > dv_hi + tol) | (0.0 < dv_lo - tol)
+        beside_now = (step < dd_lo - tol) | (step > dd_hi + tol)
+        reason = jnp.select(
+            [st.available[o], no_lane, slow, speed_now, beside_now],
+            [0, 1, 2, 3, 4],
+            5,
+        )
+        out.append(reason)
+    return jnp.stack(out)
+
+
+def _runner(he: HierarchicalEnv, script: str, steps: int, gamma: float):
+    """jit(vmap(keys, params)) -> per-episode return, mean reward, collisions, and the
+    per-step counts of decision states by lane-change reason (all and blocked)."""
+    road = he.env.road
+    act = scripted_act(he, script)
+
+    def episode(key, params):
+        _, hs = he.reset(key, params)
+
+        def body(carry, k):
+            hs, disc = carry
+            pv = hs.active[0]
+            decision = (pv < 0) | hs.status.terminates[jnp.maximum(pv, 0)]
+            lane = road.lane_of(hs.sim.d[0])
+            gap, vl = _leader(road, hs.sim, lane)
+            block = (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
+            why = lane_change_reasons(he, hs)
+            a = act(hs, params)
+            _, hs2, r, term, _, info = he.step_env(k, hs, a, params)
+            row = {
+                "r": r,
+                "disc": disc,
+                "term": term,
+                "decision": decision,
+                "blocked": block & decision,
+                "why": why,
+                "lead_v": jnp.where(gap < BLOCK_GAP, vl, jnp.nan),
+                "lane": road.lane_of(hs2.sim.d[0]),
+                "v": hs2.sim.v[0],
+                "d": hs2.sim.d[0],
+                "lat": info["active_options"][1],
+            }
+            return (hs2, disc * gamma), row
+
+        keys = jax.random.split(key, steps)
+        _, rows = jax.lax.scan(body, (hs, jnp.ones(())), keys)
+        return rows
+
+    return jax.jit(jax.vmap(episode, in_axes=(0, None)))
+
+
+def _summary(rows):
+    r, disc, term = rows["r"], rows["disc"], rows["term"]
+    alive = np.cumsum(term, axis=1) - term == 0  # steps up to and including a collision
+    ret = (r * disc * alive).sum(axis=1)
+    return {
+        "return_mean": float(ret.mean()),
+        "return_min": float(ret.min()),
+        "return_max": float(ret.max()),
+        "reward_per_step": float((r * alive).sum() / alive.sum()),
+        "collisions": int(term.sum()),
+        "lane_changes_started": int(((rows["lat"] == LL) | (rows["lat"] == LR)).sum()),
+        "returns": [float(x) for x in ret],
+    }
+
+
+def _availability(rows):
+    """Fractions of decision states by reason, for lane_left and lane_right, all / blocked."""
+    out = {}
+    for which, sel in (("all", rows["decision"]), ("blocked", rows["blocked"])):
+        n = int(sel.sum())
+        entry = {"decision_states": n}
+        for k, name in enumerate(("lane_left", "lane_right")):
+            why = rows["why"][..., k][sel]
+            entry[name] = {
+                reason: (float((why == i).mean()) if n else None)
+                for i, reason in enumerate(REASONS)
+            }
+        out[which] = entry
+    return out
+
+
+@dataclass
+class Diagnose:
+    """Measure why the option policies do not overtake (see the module docstring)."""
+
+    out: Path = Path("runs/diagnosis")
+    """Output folder: diagnosis.json and diagnosis.md."""
+    densities: tuple[float, ...] = (1.0, 3.0, 5.0, 8.0, 12.0, 16.0)
+    """Densities (vehicles / km / lane) of the availability counts (the paper's tests)."""
+    train_density_min: float = 3.0
+    train_density_max: float = 8.0
+    """The paper budget's training traffic (TrainConfig defaults)."""
+    episodes: int = 16
+    """Episodes per density and per script."""
+    steps: int = 1000
+    """Steps per episode from sampled states (gamma^1000 ~ 4e-5: the return is complete)."""
+    overtaking_steps: int = 400
+    """Steps of the overtaking benchmark (the reproduction's)."""
+    gamma: float = 0.99
+    seed: int = 0
+
+
+def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256) -> dict:
+    """Desired speeds of the traffic drawn at reset: share of each kind, and how far below
+    the limit the slow drivers want to go."""
+    env = Env(SimConfig(road=road, n_vehicles=n), params)
+    keys = jax.random.split(key, samples)
+    sims = jax.jit(jax.vmap(lambda k: env.reset(k, params)[1]))(keys)
+    valid = np.asarray(sims.valid)[:, 1:]
+    kind = np.asarray(sims.kind)[:, 1:][valid]
+    v_des = np.asarray(sims.v_des)[:, 1:][valid]
+    below = params.speed_limit - v_des
+    names = {IDM: "idm", RULE_SLOW: "rule_slow", RULE_NORMAL: "rule_normal", RULE_FAST: "rule_fast"}
+    return {
+        "share": {names[k]: float((kind == k).mean()) for k in names},
+        "below_limit_max": float(below.max()),
+        "share_below_limit_by_5": float((below > 5.0).mean()),
+        "share_below_limit_by_10": float((below >= 10.0).mean()),
+        "slow_drivers_below_limit": [
+            float(np.min(below[kind == RULE_SLOW])),
+            float(np.max(below[kind == RULE_SLOW])),
+        ],
+    }
+
+
+def run(cfg: Diagnose) -> dict:
+    key = jax.random.PRNGKey(cfg.seed)
+    k_ot, k_train, k_dens, k_traffic = jax.random.split(key, 4)
+    result = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(cfg).items()}}
+
+    # 1a. the overtaking benchmark
+    ot_env = Env(SimConfig(scenario="overtaking", n_vehicles=4))
+    he = HierarchicalEnv(ot_env, "options")
+    keys = jax.random.split(k_ot, 4)
+    result["overtaking"] = {}
+    for script in ("follow", "overtake"):
+        rows = jax.device_get(
+            _runner(he, script, cfg.overtaking_steps, cfg.gamma)(keys, ot_env.default_params)
+        )
+        s = _summary(rows)
+        s["passed_and_returned"] = bool(
+            (rows["lane"][:, :].max(axis=1) > 0).all() and (rows["lane"][:, -1] == 0).all()
+        )
+        s["v_min"] = float(rows["v"].min())
+        result["overtaking"][script] = s
+
+    # 1b. from states of the training traffic, 2. availability, 3. traffic met
+    dmax = max(max(cfg.densities), cfg.train_density_max)
+    n = max_vehicles_for_density(SimConfig(), dmax)
+    env = Env(SimConfig(n_vehicles=n), EnvParams(density_min=0.0, density_max=dmax))
+    he = HierarchicalEnv(env, "options")
+    base = env.default_params
+    train_params = base.replace(
+        density_min=cfg.train_density_min, density_max=cfg.train_density_max
+    )
+    keys = jax.random.split(k_train, cfg.episodes)
+    runners = {s: _runner(he, s, cfg.steps, cfg.gamma) for s in ("follow", "overtake")}
+    result["training_states"] = {}
+    for script in ("follow", "overtake"):
+        rows = jax.device_get(runners[script](keys, train_params))
+        s = _summary(rows)
+        lead = rows["lead_v"]
+        s["steps_behind_leader_below_limit_by_5"] = float(
+            np.nanmean(np.where(np.isnan(lead), 0.0, lead < base.speed_limit - 5.0))
+        )
+        s["steps_behind_leader_below_limit_by_10"] = float(
+            np.nanmean(np.where(np.isnan(lead), 0.0, lead <= base.speed_limit - 10.0))
+        )
+        s["availability"] = _availability(rows)
+        result["training_states"][script] = s
+    f, o = (np.asarray(result["training_states"][k]["returns"]) for k in ("follow", "overtake"))
+    result["training_states"]["overtake_minus_follow"] = {
+        "mean": float((o - f).mean()),
+        "share_of_episodes_where_overtaking_pays": float((o > f + 1e-6).mean()),
+    }
+
+    result["densities"] = {}
+    keys = jax.random.split(k_dens, cfg.episodes)
+    for x in cfg.densities:
+        p = base.replace(density_min=x, density_max=x)
+        rows = jax.device_get(runners["follow"](keys, p))
+        rows_o = jax.device_get(runners["overtake"](keys, p))
+        result["densities"][str(x)] = {
+            "follow": {k: v for k, v in _summary(rows).items() if k != "returns"},
+            "overtake": {k: v for k, v in _summary(rows_o).items() if k != "returns"},
+            "availability_following": _availability(rows),
+        }
+
+    result["traffic"] = {
+        "training": traffic_speeds("circuit", train_params, n, k_traffic),
+        "overtaking_benchmark_slow_car_below_limit": float(base.speed_limit - 20.0),
+    }
+    return result
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def write_markdown(res: dict, path: Path) -> None:
+    ln = ["# Diagnosis: why the option policies do not overtake", ""]
+    ln += ["`python -m optdrive.experiments.diagnose`; every number is in diagnosis.json.", ""]
+    ln += ["## 1. Scripted option sequences (options mode), return with gamma = 0.99", ""]
+    ln += ["| where | script | return | reward / step | lane-change steps | collisions |"]
+    ln += ["|---|---|---|---|---|---|"]
+    for where in ("overtaking", "training_states"):
+        for s in ("follow", "overtake"):
+            r = res[where][s]
+            ln.append(
+                f"| {where} | {s} | {r['return_mean']:.2f} | {r['reward_per_step']:.3f} "
+                f"| {r['lane_changes_started']} | {r['collisions']} |"
+            )
+    g = res["training_states"]["overtake_minus_follow"]
+    ln += [
+        "",
+        f"From training states, overtake - follow: {g['mean']:+.3f} on average; overtaking "
+        f"pays in {_pct(g['share_of_episodes_where_overtaking_pays'])} of the episodes.",
+        "",
+    ]
+    ln += ["## 2. Lane changes open at decision states (following script)", ""]
+    ln += ["| density | states | blocked | lane_left open: all / blocked | blocked, why not |"]
+    ln += ["|---|---|---|---|---|"]
+    for x, e in res["densities"].items():
+        a = e["availability_following"]
+        al, bl = a["all"]["lane_left"], a["blocked"]["lane_left"]
+        nb = a["blocked"]["decision_states"]
+        why = ", ".join(f"{k} {_pct(v)}" for k, v in bl.items() if nb and k != "open" and v)
+        ln.append(
+            f"| {x} | {a['all']['decision_states']} | {nb} "
+            f"| {_pct(al['open'])} / {_pct(bl['open'] if nb else None)} | {why} |"
+        )
+    t = res["traffic"]["training"]
+    fo = res["training_states"]["follow"]
+    lo, hi = t["slow_drivers_below_limit"]
+    ln += ["", "## 3. Training traffic against the tests", ""]
+    ln += ["- kinds drawn: " + ", ".join(f"{k} {_pct(v)}" for k, v in t["share"].items())]
+    ln += [
+        f"- slow rule-based drivers want {lo:.1f}-{hi:.1f} m/s below the limit; the "
+        f"overtaking benchmark's car drives "
+        f"{res['traffic']['overtaking_benchmark_slow_car_below_limit']:.0f} m/s below it",
+        f"- traffic wanting > 5 m/s below the limit: {_pct(t['share_below_limit_by_5'])}; "
+        f">= 10 m/s below: {_pct(t['share_below_limit_by_10'])}",
+        f"- following, steps behind a leader within {BLOCK_GAP:.0f} m driving > 5 m/s below "
+        f"the limit: {_pct(fo['steps_behind_leader_below_limit_by_5'])}; >= 10 m/s below: "
+        f"{_pct(fo['steps_behind_leader_below_limit_by_10'])}",
+    ]
+    path.write_text("\n".join(ln) + "\n")
+
+
+def main(argv=None) -> dict:
+    cfg = tyro.cli(Diagnose, args=argv)
+    res = run(cfg)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    tmp = cfg.out / "diagnosis.json.tmp"
+    tmp.write_text(json.dumps(res, indent=1))
+    tmp.replace(cfg.out / "diagnosis.json")
+    write_markdown(res, cfg.out / "diagnosis.md")
+    print((cfg.out / "diagnosis.md").read_text())
+    return res
+
+
+if __name__ == "__main__":
+    main()
