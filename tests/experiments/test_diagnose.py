@@ -35,3 +35,25 @@ def test_lane_change_reasons_name_the_speed_bound_behind_a_close_slow_leader():
     assert float(hs.sim.bounds[1]) < 0.0
     why = np.asarray(lane_change_reasons(HE, hs))
     assert REASONS[why[0]] == "speed_now" and REASONS[why[1]] == "no_lane"
+
+
+def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
+    """Section 4 on a tiny options run: counts per seed agree with episodes.csv, one row
+    of Q-values (seeds x e, m, ll, lr) per evaluated episode."""
+    from optdrive.experiments.diagnose import lane_changes_in_training, lateral_q
+    from optdrive.train.logs import read_csv
+    from optdrive.train.run import train_run
+    from tests.train.conftest import tiny
+
+    out = tmp_path / "run"
+    train_run(tiny("options"), out, progress=False)
+    lc = lane_changes_in_training(out)
+    rows = read_csv(out / "episodes.csv")
+    for seed, s in lc["seeds"].items():
+        mine = [r for r in rows if int(r["seed"]) == int(seed)]
+        assert s["all"][0] == sum(int(r["lc_started_explore"]) for r in mine)
+        assert s["all"][1] == sum(int(r["lc_started_greedy"]) for r in mine)
+    q = lateral_q(out)
+    assert q["episodes"] == [0, 1, 2, 3]
+    assert np.asarray(q["q"]).shape == (4, 2, 4)
+    assert np.isfinite(np.asarray(q["q"])).all()

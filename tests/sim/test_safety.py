@@ -296,3 +296,49 @@ def test_a_car_steering_into_the_ego_lane_bounds_its_speed_before_overlapping():
     # moving away from the ego it does not count
     away = base.replace(gamma=jnp.asarray([0.0, 0.1], jnp.float32))
     assert np.asarray(_bounds(away))[1] > 5.0
+
+
+def _dense_rollout():
+    """jit(key, mix index, density) -> any ego collision / other collisions of a uniformly
+    random continuous master on 360 steps of dense traffic (arrays for 30 / km / lane)."""
+    from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
+    from optdrive.sim.env import Env
+
+    n = max_vehicles_for_density(SimConfig(road="circuit"), 30.0)
+    env = Env(SimConfig(road="circuit", n_vehicles=n), EnvParams(density_max=30.0))
+    mixes = [traffic_mix(env.default_params, m) for m in TRAFFIC_MIXES]
+    table = jax.tree_util.tree_map(lambda *xs: jnp.asarray(xs), *mixes)
+
+    @jax.jit
+    def run(key, mix, density):
+        params = jax.tree_util.tree_map(lambda x: x[mix], table)
+        params = params.replace(density_min=density, density_max=density)
+        k0, k1 = jax.random.split(key)
+        _, state = env.reset(k0, params)
+
+        def body(st, k):
+            ka, ks = jax.random.split(k)
+            a = jax.random.uniform(ka, (2,), minval=-1.0, maxval=1.0)
+            _, st, _, term, _, info = env.step_env(ks, st, a, params)
+            return st, (term, info["other_collisions"])
+
+        term, other = jax.lax.scan(body, state, jax.random.split(k1, 360))[1]
+        return jnp.any(term), jnp.sum(other)
+
+    return run, len(mixes)
+
+
+_DENSE, _N_MIXES = _dense_rollout()
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    mix=st.integers(0, _N_MIXES - 1),
+    density=st.floats(15.0, 30.0),
+)
+def test_no_collision_in_dense_traffic_of_any_mix(seed, mix, density):
+    """Property (issue 16): in dense traffic of every named mix, a random ego with the
+    safety layer never collides, and neither do the other vehicles."""
+    hit, other = _DENSE(jax.random.PRNGKey(seed), mix, density)
+    assert not bool(hit) and int(other) == 0

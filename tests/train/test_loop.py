@@ -36,6 +36,11 @@ def test_same_key_same_parameters_and_seeds_differ(setup):
     assert int(a.episode) == 3 and int(a.env_steps) == 120 and int(a.grad_steps) == 80
     assert np.isnan(hist[0]["critic_loss"]).all() and np.isfinite(hist[-1]["critic_loss"]).all()
     assert all(int(np.sum(h["collisions"])) == 0 for h in hist)  # the safety layer holds
+    # lane changes: the warm-up (episode 1) explores only; continuous has no options
+    started = [h["lc_started_explore"] + h["lc_started_greedy"] for h in hist]
+    assert int(hist[0]["lc_started_greedy"].sum()) == 0
+    if setup == "continuous":
+        assert all(int(s.sum()) == 0 for s in started)
 
 
 def test_another_base_seed_gives_other_parameters():

@@ -18,8 +18,10 @@
 3. The training traffic against the tests: desired speeds of the traffic and how often
    the ego meets a leader slow enough that overtaking could pay.
 
-Not measured here (they need instrumented training runs): lane changes started and
-completed per seed during training, and the Q-values of the lane changes over training.
+4. With `--runs DIR ...` (training unit folders, e.g. runs/reproduce/train/options-g0):
+   lane changes started per seed and episode, by an exploring or a greedy choice, and
+   completed (from each run's episodes.csv), and the Q-values of the lateral choices at
+   the overtaking benchmark's start state at every evaluated episode (params/ep*.npz).
 """
 
 from __future__ import annotations
@@ -177,6 +179,74 @@ def _availability(rows):
     return out
 
 
+LATERAL_NAMES = ("emergency", "maintain", "lane_left", "lane_right")
+
+
+def lateral_q(run_dir: Path) -> dict:
+    """Q-values (per seed) of the lateral choices e, m, ll, lr at the overtaking benchmark's
+    start state, at every evaluated episode of a training run; with which are open there.
+
+    options: Q of the single options e, m, ll, lr; combined: for each lateral option the
+    best longitudinal partner (max over O_v); hybrid: Q(s, (mu(s), o_d)).
+    """
+    from optdrive.agents.base import first_twin
+    from optdrive.options.core import LATERAL
+    from optdrive.train.policy import load_policy
+    from optdrive.train.run import load_run_config
+
+    cfg = load_run_config(run_dir)
+    env = Env(SimConfig(scenario="overtaking", n_vehicles=cfg.n_vehicles, road=cfg.road))
+    he = HierarchicalEnv(env, cfg.setup)
+    obs, hs = he.reset(jax.random.PRNGKey(0), env.default_params)
+    mask = np.asarray(he.action_mask(hs))
+    episodes = sorted(int(p.stem[2:]) for p in (run_dir / "params").glob("ep*.npz"))
+    out = {"setup": cfg.setup, "episodes": episodes, "q": []}
+    for ep in episodes:
+        _, trainer, ls, _ = load_policy(run_dir, str(ep))
+        lrn = trainer.learner
+
+        def q_of(critic, actor, lrn=lrn):
+            if cfg.setup == "hybrid":
+                return lrn.critic.apply(first_twin(critic), obs, lrn.actor.apply(actor, obs))
+            q = lrn.qnet.apply(first_twin(critic), obs)
+            if cfg.setup == "combined":
+                return q.reshape(4, 4).max(axis=0)  # a = 4 i_v + i_d
+            return q[jnp.asarray(LATERAL)]
+
+        q = np.asarray(jax.vmap(q_of)(ls.critic, ls.actor))  # (seeds, 4)
+        out["q"].append(q.tolist())
+    if cfg.setup == "options":
+        open_lat = mask[np.asarray(LATERAL)]
+    elif cfg.setup == "combined":
+        open_lat = mask.reshape(4, 4).any(axis=0)
+    else:
+        open_lat = mask
+    out["open_at_start"] = dict(zip(LATERAL_NAMES, (bool(x) for x in open_lat), strict=True))
+    q = np.asarray(out["q"])  # (evals, seeds, 4)
+    others = np.where(np.arange(4) == 2, -np.inf, np.where(open_lat, q, -np.inf)).max(axis=-1)
+    out["ll_minus_best_other"] = (q[..., 2] - others).mean(axis=1).tolist()
+    return out
+
+
+def lane_changes_in_training(run_dir: Path) -> dict:
+    """Per seed: lane changes started by exploring / greedy choices and completed, over
+    the whole run and in its last third (from episodes.csv)."""
+    from optdrive.train.logs import read_csv
+
+    rows = read_csv(run_dir / "episodes.csv")
+    if not rows or "lc_started_greedy" not in rows[0]:
+        raise ValueError(f"{run_dir}: episodes.csv has no lane-change counts (older run)")
+    last = max(int(r["episode"]) for r in rows)
+    out = {}
+    for r in rows:
+        s = out.setdefault(str(int(r["seed"])), {"all": [0, 0, 0], "last_third": [0, 0, 0]})
+        vals = [int(r[k]) for k in ("lc_started_explore", "lc_started_greedy", "lc_completed")]
+        parts = ["all"] + (["last_third"] if int(r["episode"]) > 2 * last / 3 else [])
+        for part in parts:
+            s[part] = [a + b for a, b in zip(s[part], vals, strict=True)]
+    return {"columns": ["started_explore", "started_greedy", "completed"], "seeds": out}
+
+
 @dataclass
 class Diagnose:
     """Measure why the option policies do not overtake (see the module docstring)."""
@@ -196,6 +266,8 @@ class Diagnose:
     """Steps of the overtaking benchmark (the reproduction's)."""
     gamma: float = 0.99
     seed: int = 0
+    runs: tuple[Path, ...] = ()
+    """Training unit folders to read lane changes and Q-values from (section 4)."""
 
 
 def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256) -> dict:
@@ -224,7 +296,15 @@ def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256
 def run(cfg: Diagnose) -> dict:
     key = jax.random.PRNGKey(cfg.seed)
     k_ot, k_train, k_dens, k_traffic = jax.random.split(key, 4)
-    result = {"config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(cfg).items()}}
+
+    def plain(v):
+        return (
+            [plain(x) for x in v]
+            if isinstance(v, tuple | list)
+            else (str(v) if isinstance(v, Path) else v)
+        )
+
+    result = {"config": {k: plain(v) for k, v in vars(cfg).items()}}
 
     # 1a. the overtaking benchmark
     ot_env = Env(SimConfig(scenario="overtaking", n_vehicles=4))
@@ -284,6 +364,10 @@ def run(cfg: Diagnose) -> dict:
             "availability_following": _availability(rows),
         }
 
+    result["runs"] = {
+        str(r): {"lane_changes": lane_changes_in_training(r), "lateral_q": lateral_q(r)}
+        for r in cfg.runs
+    }
     result["traffic"] = {
         "training": traffic_speeds("circuit", train_params, n, k_traffic),
         "overtaking_benchmark_slow_car_below_limit": float(base.speed_limit - 20.0),
@@ -342,6 +426,23 @@ def write_markdown(res: dict, path: Path) -> None:
         f"the limit: {_pct(fo['steps_behind_leader_below_limit_by_5'])}; >= 10 m/s below: "
         f"{_pct(fo['steps_behind_leader_below_limit_by_10'])}",
     ]
+    for r, e in res.get("runs", {}).items():
+        q = e["lateral_q"]
+        ln += ["", f"## 4. Training run `{Path(r).name}` ({q['setup']})", ""]
+        ln += ["Lane changes per seed (started by exploring / greedy choices, completed):", ""]
+        for seed, s in e["lane_changes"]["seeds"].items():
+            a, b = s["all"], s["last_third"]
+            ln.append(
+                f"- seed {seed}: all episodes {a[0]} / {a[1]} started, {a[2]} completed; "
+                f"last third {b[0]} / {b[1]}, {b[2]}"
+            )
+        opened = ", ".join(k for k, v in q["open_at_start"].items() if v)
+        ln += ["", f"Q at the overtaking start state (open there: {opened}), mean over seeds:", ""]
+        ln += ["| episode | " + " | ".join(LATERAL_NAMES) + " | lane_left - best other |"]
+        ln += ["|---" * 6 + "|"]
+        for ep, qs, gap in zip(q["episodes"], q["q"], q["ll_minus_best_other"], strict=True):
+            m = np.mean(np.asarray(qs), axis=0)
+            ln.append(f"| {ep} | " + " | ".join(f"{x:.2f}" for x in m) + f" | {gap:+.3f} |")
     path.write_text("\n".join(ln) + "\n")
 
 

@@ -15,6 +15,7 @@ from optdrive.train.checkpoint import atomic_write_text
 EPISODE_FIELDS = (
     "episode", "seed", "env_steps", "wall_s", "return", "reward_mean", "collisions",
     "speed_mean", "critic_loss", "q_mean", "actor_loss",
+    "lc_started_explore", "lc_started_greedy", "lc_completed",
 )  # fmt: skip
 EVAL_FIELDS = (
     "episode", "seed", "env_steps", "train_wall_s", "return", "return_min", "return_max",

@@ -31,7 +31,7 @@ from optdrive.agents import replay
 from optdrive.agents.base import LearnerState, make_learner
 from optdrive.agents.codec import Codec
 from optdrive.agents.config import exploration
-from optdrive.options.core import LATERAL
+from optdrive.options.core import LATERAL, LL, LR
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.sim.config import EnvParams
 from optdrive.sim.env import Env, select_tree
@@ -74,6 +74,7 @@ def _unalias(tree):
 
 
 METRIC_KEYS = ("critic_loss", "q_mean", "actor_loss")
+LANE_CHANGE_KEYS = ("lc_started_explore", "lc_started_greedy", "lc_completed")
 
 
 class Trainer:
@@ -155,7 +156,27 @@ class Trainer:
                 if learner.setup == "hybrid"
                 else jnp.zeros_like(info["action_mask"]),
             }
-            stats = {"reward": r, "collision": term, "speed": hs2.sim.v[0]}
+            # lane changes: started (a lane-change option newly active with its target in
+            # another lane, not the brief re-centring ones), by an exploring or a greedy
+            # choice (the epsilon coin; the warm-up explores), and completed (the ego's
+            # centre crosses into the next lane while a lane-change option drives; a
+            # crossing may count twice where tracking wavers on a lane marking)
+            lat_prev, lat = hs.active[1], info["active_options"][1]
+            is_lc = (lat == LL) | (lat == LR)
+            renewed = (lat_prev < 0) | hs.status.terminates[jnp.maximum(lat_prev, 0)]
+            far = jnp.abs(hs.status.d_t[lat] - hs.sim.d[0]) > 0.5 * he.env.road.lane_width
+            started = is_lc & renewed & far
+            explored = (g < warmup) | (learner.split_noise(u)[2] < eps)
+            road = he.env.road
+            crossed = road.lane_of(hs2.sim.d[0]) != road.lane_of(hs.sim.d[0])
+            stats = {
+                "reward": r,
+                "collision": term,
+                "speed": hs2.sim.v[0],
+                "lc_started_explore": started & explored,
+                "lc_started_greedy": started & ~explored,
+                "lc_completed": is_lc & crossed,
+            }
             return obs2, hs2, trans, stats
 
         def env_body(carry, xs):
@@ -190,6 +211,7 @@ class Trainer:
             "reward_mean": jnp.mean(stats["reward"], 0),
             "collisions": jnp.sum(stats["collision"], 0, dtype=jnp.int32),
             "speed_mean": jnp.mean(stats["speed"], 0),
+            **{k: jnp.sum(stats[k], 0, dtype=jnp.int32) for k in LANE_CHANGE_KEYS},
             **losses,
         }
         new = TrainState(
