@@ -167,10 +167,8 @@ def _groups(cfg: SafetyBench, road: str, traffic: tuple[str, ...]):
     for x in cfg.densities:
         n = max(max_vehicles_for_density(base, x), 2)
         env = Env(SimConfig(road=road, n_vehicles=n), EnvParams(density_min=x, density_max=x))
-        p = env.default_params.replace(density_min=x, density_max=x)
-        groups.append(
-            (env, [("random", m, float(x)) for m in traffic], [traffic_mix(p, m) for m in traffic])
-        )
+        mixes = [traffic_mix(env.default_params, m) for m in traffic]
+        groups.append((env, [("random", m, float(x)) for m in traffic], mixes))
     if cfg.cut_in:
         cut = Env(SimConfig(road=road, n_vehicles=2, scenario="cut_in"))
         p = cut.default_params.replace(max_steps=CUT_IN_STEPS)

@@ -59,13 +59,15 @@ def _leader(road, sim, lane):
     return gap[j], jnp.where(gap[j] < 1e6, sim.v[j], 1e6)
 
 
+def _blocked(road, sim, lane, params):
+    """() bool: a leader in `lane` within BLOCK_GAP drives slower than the limit - BLOCK_DV."""
+    gap, vl = _leader(road, sim, lane)
+    return (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
+
+
 def scripted_act(he: HierarchicalEnv, script: str):
     """act(hs, params) -> option id (options mode) of the `follow` or `overtake` script."""
     road = he.env.road
-
-    def blocked(sim, lane, params):
-        gap, vl = _leader(road, sim, lane)
-        return (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
 
     def act(hs, params):
         mask = he.action_mask(hs)
@@ -76,8 +78,8 @@ def scripted_act(he: HierarchicalEnv, script: str):
         score = jnp.zeros(6).at[E].set(1.0).at[VD].set(2.0).at[M].set(3.0)
         score = score.at[VI].set(jnp.where(up, 4.0, 0.5))
         if script == "overtake":
-            go_left = blocked(sim, lane, params)
-            go_right = (lane > 0) & ~blocked(sim, jnp.maximum(lane - 1, 0), params)
+            go_left = _blocked(road, sim, lane, params)
+            go_right = (lane > 0) & ~_blocked(road, sim, jnp.maximum(lane - 1, 0), params)
             score = score.at[LL].set(jnp.where(go_left, 5.0, 0.0))
             score = score.at[LR].set(jnp.where(go_right & ~go_left, 5.0, 0.0))
         return jnp.argmax(jnp.where(mask, score, -1.0)).astype(jnp.int32)
@@ -122,7 +124,7 @@ def _runner(he: HierarchicalEnv, script: str, steps: int, gamma: float):
             decision = (pv < 0) | hs.status.terminates[jnp.maximum(pv, 0)]
             lane = road.lane_of(hs.sim.d[0])
             gap, vl = _leader(road, hs.sim, lane)
-            block = (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
+            block = _blocked(road, hs.sim, lane, params)
             why = lane_change_reasons(he, hs)
             a = act(hs, params)
             _, hs2, r, term, _, info = he.step_env(k, hs, a, params)
