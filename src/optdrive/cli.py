@@ -262,9 +262,9 @@ def reproduce(cmd: Reproduce) -> dict:
 
 def _bench(argv: list[str]) -> None:
     # imported here, after _use_all_cores: nothing may start the JAX backend before
-    from optdrive.bench import SimBench, run_sim_bench
-    from optdrive.bench_safety import SafetyBench, run_safety_bench
-    from optdrive.bench_train import TrainBench, run_train_bench
+    from optdrive.bench.safety import SafetyBench, run_safety_bench
+    from optdrive.bench.sim import SimBench, run_sim_bench
+    from optdrive.bench.train import TrainBench, run_train_bench
 
     benches = {
         "sim": (SimBench, run_sim_bench),

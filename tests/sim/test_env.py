@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import optdrive
-from optdrive.agents.idm_ego import idm_ego_action
 from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.idm_ego import idm_ego_action
 
 ENV = optdrive.make()
 P = ENV.default_params

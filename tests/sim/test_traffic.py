@@ -159,7 +159,7 @@ def test_no_lane_change_starts_while_the_braking_criterion_with_the_target_lane_
 
 def test_overtaking_benchmark_vehicle_keeps_its_lane_and_the_idm_ego_passes_it():
     """Regression: an IDM/MOBIL slow vehicle yielded to the approaching ego by moving left."""
-    from optdrive.agents.idm_ego import idm_ego_action
+    from optdrive.sim.idm_ego import idm_ego_action
 
     env = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
     _, state = env.reset(jax.random.PRNGKey(0), P)

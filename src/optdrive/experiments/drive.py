@@ -17,10 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.agents.idm_ego import idm_ego_action
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.sim.config import SimConfig, max_vehicles_for_density
 from optdrive.sim.env import Env
+from optdrive.sim.idm_ego import idm_ego_action
 from optdrive.sim.reward import ego_headway_gap
 
 

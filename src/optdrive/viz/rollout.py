@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.agents.idm_ego import idm_ego_action
 from optdrive.sim.env import select_tree
+from optdrive.sim.idm_ego import idm_ego_action
 from optdrive.viz.render import render_frame
 from optdrive.viz.video import check_video_path, write_video
 

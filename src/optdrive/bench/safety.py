@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 
-from optdrive.agents.idm_ego import idm_ego_action
 from optdrive.options.hierarchy import MODES, HierarchicalEnv, random_master
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
+from optdrive.sim.idm_ego import idm_ego_action
 from optdrive.sim.road import ROAD_PRESETS
 
 BAND = 0.25

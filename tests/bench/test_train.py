@@ -10,7 +10,7 @@ import pytest
 
 from optdrive.agents.base import make_learner
 from optdrive.agents.config import AgentConfig
-from optdrive.bench_train import update_flops_per_row
+from optdrive.bench.train import update_flops_per_row
 
 OBS = 66
 
@@ -44,7 +44,7 @@ def test_delayed_actor_updates_are_averaged_over_their_stride():
 
 def test_bench_train_all_alternates_rounds_and_reports_each_setups_best(monkeypatch, capsys):
     """'all' runs c o m h, h m o c, ...: a host that drifts over the run favours no setup."""
-    import optdrive.bench_train as bt
+    import optdrive.bench.train as bt
 
     order, speed = (
         [],
@@ -75,7 +75,7 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
     """--paired runs each option setup beside continuous, cores swapped every round, and
     divides speeds measured at the same time: a host that slows down between pairs (here
     by half) leaves the ratios as they are."""
-    import optdrive.bench_train as bt
+    import optdrive.bench.train as bt
 
     calls, speed = (
         [],
@@ -114,7 +114,7 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
 def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
     """The two processes of a pair overlap in time and each runs on its core alone; one
     that writes much output is not held up until the other ends (a full pipe would)."""
-    import optdrive.bench_train as bt
+    import optdrive.bench.train as bt
 
     child = (
         "import json, os, sys, time; sys.stderr.write('x' * 2**20); t = time.time(); "
@@ -143,7 +143,7 @@ def test_fill_makes_the_gradient_steps_sample_the_whole_buffer():
     run), not only those the bench's episodes wrote; writing goes on after the fill."""
     import jax
 
-    from optdrive.bench_train import with_fill
+    from optdrive.bench.train import with_fill
     from optdrive.train import TrainConfig, make_train
 
     cfg = TrainConfig(setup="options", seeds=2, episodes=2, episode_steps=100,
@@ -166,7 +166,7 @@ def test_an_interrupted_pair_leaves_no_child_running(monkeypatch, tmp_path):
     import subprocess
     import time
 
-    import optdrive.bench_train as bt
+    import optdrive.bench.train as bt
 
     pidfile = tmp_path / "pid"
     child = f"import os, time; open({str(pidfile)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
