@@ -15,7 +15,7 @@ def test_render_writes_gif_and_metrics(tmp_path, capsys):
     main(["render", "--steps", "20", "--out", str(out), "--json"])
     metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out.exists() and out.stat().st_size > 1000
-    assert metrics["steps"] == 20 and metrics["ego_collision"] == 0.0
+    assert metrics["steps"] == 20 and metrics["collisions"] == 0
 
 
 def test_bad_input_is_one_clear_error(tmp_path, capsys):
@@ -76,6 +76,10 @@ def test_train_evaluate_render_a_run(tmp_path, capsys):
     ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert ev["seeds"] == [0, 1] and ev["mean"]["collisions"] == 0.0
     assert len(ev["per_seed"]["return"]) == 2
+    # a density the run's 20 vehicles cannot hold: the arrays are sized for it
+    main(["evaluate", str(out), "--density", "12", "--which", "best", "--steps", "10", "--json"])
+    ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert ev["density"] == 12.0 and len(ev["seeds"]) == 1 and ev["mean"]["steps"] == 10
     gif = tmp_path / "policy.gif"
     main(["render", "--run", str(out), "--steps", "15", "--out", str(gif), "--json"])
     metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

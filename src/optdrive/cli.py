@@ -56,27 +56,44 @@ class Render:
 
 def render(cmd: Render) -> dict:
     import jax
+    import numpy as np
 
+    from optdrive.options.hierarchy import HierarchicalEnv
+    from optdrive.rollout import fixed_policy, rollout
+    from optdrive.rollout.metrics import episode_metrics
     from optdrive.sim import SimConfig
     from optdrive.sim.env import Env
-    from optdrive.viz.rollout import episode_metrics, render_rollout, rollout
+    from optdrive.viz import render_rollout
 
     if cmd.steps < 1:
         raise ValueError(f"steps={cmd.steps}: must be >= 1")
-    key = jax.random.PRNGKey(cmd.seed)
     if cmd.run is not None:
-        env, states, rewards, infos = _rollout_run(cmd, key)
-        policy = f"{cmd.run} ({cmd.which})"
+        from optdrive.train.policy import Run
+
+        run = Run.load(cmd.run, cmd.which)
+        he, policy, pparams = run.env(cmd.scenario), run.policy, run.seed_params(0)
+        name = f"{cmd.run} ({cmd.which})"
     else:
-        env = Env(SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario))
-        states, rewards, infos = rollout(env, cmd.policy, cmd.steps, key, mode=cmd.mode)
-        policy = cmd.policy
-    params = env.default_params
-    path = render_rollout(env, states, rewards, params, cmd.out, every=cmd.every, infos=infos)
+        sim = SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario)
+        env = Env(sim)
+        he, policy, pparams = (
+            HierarchicalEnv(env, cmd.mode),
+            fixed_policy(cmd.policy, env, cmd.mode),
+            None,
+        )
+        name = cmd.policy
+    env = he.env
+
+    def run_one(key, pparams):
+        return rollout(he, policy, key, cmd.steps, policy_params=pparams, keep_states=True)
+
+    traj = jax.jit(run_one)(jax.random.PRNGKey(cmd.seed), pparams)
+    path = render_rollout(env, traj, cmd.out, every=cmd.every)
+    m = episode_metrics(traj, env.road, env.config.dt, env.config.d_max)
     metrics = {
-        "policy": policy,
+        "policy": name,
         "video": str(path),
-        **episode_metrics(env, states, rewards, infos),
+        **{k: np.asarray(v).item() for k, v in m.items()},
     }
     if cmd.json:
         print(json.dumps(metrics))
@@ -85,28 +102,6 @@ def render(cmd: Render) -> dict:
         for k, v in metrics.items():
             print(f"  {k:24s} {v:.4g}" if isinstance(v, float) else f"  {k:24s} {v}")
     return metrics
-
-
-def _rollout_run(cmd: Render, key):
-    """A rollout of a trained policy (greedy master of the run's learner)."""
-    import jax
-
-    from optdrive.options.hierarchy import HierarchicalEnv
-    from optdrive.sim import SimConfig
-    from optdrive.sim.env import Env
-    from optdrive.train.policy import load_policy
-    from optdrive.viz.rollout import rollout_master
-
-    cfg, trainer, ls, _ = load_policy(cmd.run, cmd.which)
-    ls = jax.tree_util.tree_map(lambda x: x[0], ls)
-    sim = SimConfig(n_vehicles=cfg.n_vehicles, road=cfg.road, scenario=cmd.scenario)
-    env = Env(sim, trainer.env_params())
-    he, learner = HierarchicalEnv(env, cfg.setup), trainer.learner
-
-    def act(k, hs, obs):
-        return learner.master(*learner.greedy(ls, obs, he.action_mask(hs)))
-
-    return (env, *rollout_master(he, act, cmd.steps, key))
 
 
 @dataclass
@@ -176,16 +171,16 @@ class Evaluate:
 def evaluate(cmd: Evaluate) -> dict:
     import numpy as np
 
-    from optdrive.train.policy import evaluate_policy, load_policy
+    from optdrive.train.policy import Run
 
     if cmd.episodes < 1 or cmd.steps < 0:
         bad = "episodes" if cmd.episodes < 1 else "steps"
         raise ValueError(f"{bad}={getattr(cmd, bad)}: must be >= {1 if bad == 'episodes' else 0}")
-    cfg, trainer, ls, seeds = load_policy(cmd.run, cmd.which)
-    m = evaluate_policy(
-        cfg, trainer, ls, cmd.scenario, cmd.density, cmd.episodes, cmd.steps or None,
-        cmd.policy, cmd.seed,
-    )  # fmt: skip
+    run = Run.load(cmd.run, cmd.which)
+    cfg, seeds = run.config, run.seeds
+    m = run.evaluate(
+        cmd.scenario, cmd.density, cmd.episodes, cmd.steps or None, cmd.policy, cmd.seed
+    )
     per_seed = {k: np.asarray(v, np.float64).mean(axis=1).tolist() for k, v in m.items()}
     per_seed["collisions"] = np.asarray(m["collisions"]).sum(axis=1).tolist()
     out = {

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from optdrive.agents.base import SETUPS, make_learner
 from optdrive.agents.codec import Codec
 from optdrive.agents.config import AgentConfig
+from optdrive.agents.registry import SETUPS, make_learner
 
 EXAMPLE = {
     "obs": jnp.zeros(5, jnp.float32),

@@ -18,11 +18,11 @@ from hypothesis import strategies as st
 from optdrive.agents.base import (
     epsilon_greedy,
     first_twin,
-    make_learner,
     smoothed_target_action,
     truncated_gaussian,
 )
 from optdrive.agents.config import AgentConfig
+from optdrive.agents.registry import make_learner
 
 OBS = 5
 B = 8

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from optdrive.agents.base import make_learner
 from optdrive.agents.config import AgentConfig
+from optdrive.agents.registry import make_learner
 from optdrive.bench.train import update_flops_per_row
 
 OBS = 66

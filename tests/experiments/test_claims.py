@@ -7,6 +7,8 @@ import pytest
 
 from optdrive.experiments import claims as C
 
+DENS = [1.0, 5.0, 12.0, 20.0]  # the last two above the training range (<= 8)
+
 
 def lanes(count, mean, std, overshoot):
     return {
@@ -16,9 +18,22 @@ def lanes(count, mean, std, overshoot):
     }
 
 
-def data(steps=3e5):
-    k = np.linspace(0, steps, 31)
+def overtaking(kind):
+    """Speed traces (0.1 s steps): a smooth cosine ramp, or 2 m/s steps taken at 2 m/s^2."""
+    t = np.arange(1, 301) * 0.1
+    if kind == "smooth":
+        v = 25.0 + 2.5 * (1 - np.cos(np.pi * np.clip((t - 5) / 20, 0, 1)))
+    else:  # bang-bang velocity changes: the acceleration jumps 0 <-> 2 m/s^2
+        a = np.where((t % 4.0) < 1.0, 2.0, 0.0)
+        v = 25.0 + np.cumsum(a) * 0.1
+    return {"t": t.tolist(), "v": v.tolist(), "d": np.zeros_like(t).tolist()}
+
+
+def data(steps=5e5):
+    k = np.linspace(0, steps, 51)
     rise = {"continuous": 5e4, "hybrid": 5e4, "options": 2e5, "combined": 1e5}
+    wall = {"continuous": 100.0, "options": 110.0, "combined": 120.0, "hybrid": 130.0}
+    high = {"continuous": 0.8, "hybrid": 0.81, "options": 0.7, "combined": 0.72}
     training, tests = {}, {}
     for s, tau in rise.items():
         curve = 0.9 - 0.3 * np.exp(-k / tau)
@@ -28,79 +43,143 @@ def data(steps=3e5):
             "final_scores": [0.8, 0.8 - (0.01 if s == "hybrid" else 0.05)],
             "train_collisions": 0,
             "eval_collisions": 0,
+            "train_wall_s": wall[s],
         }
+        falls = s in ("continuous", "hybrid")
         tests[s] = {
             "test_collisions": 0,
-            "density": {"densities": [1, 5], "reward_mean": {"mean": [0.9, 0.85]}},
+            "density": {
+                "densities": DENS,
+                "reward_mean": {"mean": [0.9, 0.85, high[s], high[s] - 0.05]},
+                "centre_offset": {"mean": [0.3] * 4 if s == "continuous" else [0.02] * 4},
+                "right_lane_share": {"mean": [0.9, 0.7, 0.5, 0.4] if falls else [0.9] * 4},
+            },
             "lane_changes": lanes(10, 5.0, 0.1, 0.0)
             if s != "continuous"
             else lanes(10, 3.0, 1.5, 0.4),
             "speed_change_share": 0.05 if s == "combined" else float("nan"),
+            "overtaking": overtaking("steps" if s in ("options", "combined") else "smooth"),
         }
+    tests["continuous"]["overtaking"]["v"] = (
+        np.asarray(tests["continuous"]["overtaking"]["v"]) + 0.02 * np.sin(np.arange(300))
+    ).tolist()
     training["hybrid"]["final_scores"] = [0.85, 0.84]
     tests["idm"] = {
         "test_collisions": 0,
-        "density": {"densities": [1, 5], "reward_mean": {"mean": [0.8, 0.7]}},
+        "density": {"densities": DENS, "reward_mean": {"mean": [0.8, 0.7, 0.6, 0.5]}},
     }
-    return {"training": training, "tests": tests}
+    return {"training": training, "tests": tests, "train_density_max": 8.0}
 
 
-def verdicts(d):
-    return [row["verdict"] for row in C.claims(d)]
+NAMES = [f.__name__ for f in C.CHECKS]
 
 
-def test_all_claims_hold_on_data_made_to_fit_them():
-    assert verdicts(data()) == [C.HOLDS] * 6
-    assert len(C.claims(data())) == 6
+def verdicts(d) -> dict:
+    return dict(zip(NAMES, (row["verdict"] for row in C.claims(d)), strict=True))
+
+
+def test_all_claims_hold_on_data_made_to_fit_them_and_say_how_they_are_judged():
+    assert verdicts(data()) == {n: C.HOLDS for n in NAMES}
+    assert all(row["test"] for row in C.claims(data()))
 
 
 @pytest.mark.parametrize(
-    "edit, index",
+    "edit, name",
     [
-        (lambda d: d["training"]["options"].update(train_collisions=1), 0),
-        (lambda d: d["tests"]["hybrid"].update(test_collisions=2), 0),
-        (lambda d: d["training"]["combined"].update(final_scores=[0.9, 0.89]), 1),  # best mean
-        (lambda d: d["training"]["hybrid"].update(final_scores=[0.9, 0.6]), 1),  # wide spread
-        (lambda d: d["tests"]["idm"]["density"]["reward_mean"].update(mean=[0.8, 0.86]), 3),
-        (lambda d: d["tests"]["hybrid"].update(lane_changes=lanes(3, 7.0, 0.1, 0.0)), 4),
-        (lambda d: d["tests"]["options"].update(lane_changes=lanes(3, 5.0, 0.1, 0.5)), 4),
-        (lambda d: d["tests"]["continuous"].update(lane_changes=lanes(3, 5.0, 0.05, 0.0)), 4),
-        (lambda d: d["tests"]["combined"].update(speed_change_share=0.001), 5),
+        (lambda d: d["training"]["options"].update(train_collisions=1), "no_crashes"),
+        (lambda d: d["tests"]["hybrid"].update(test_collisions=2), "no_crashes"),
+        (lambda d: d["training"]["combined"].update(final_scores=[0.9, 0.89]), "hybrid_best"),
+        (lambda d: d["training"]["hybrid"].update(final_scores=[0.9, 0.6]), "hybrid_best"),
+        (
+            lambda d: d["tests"]["idm"]["density"]["reward_mean"].update(mean=[0.8, 0.86, 0, 0]),
+            "beats_idm",
+        ),
+        (
+            lambda d: d["tests"]["options"]["density"]["reward_mean"].update(
+                mean=[0.9, 0.85, 0.9, 0.9]
+            ),
+            "high_density_best",
+        ),
+        (
+            lambda d: d["tests"]["hybrid"].update(lane_changes=lanes(3, 7.0, 0.1, 0.0)),
+            "lane_changes",
+        ),
+        (
+            lambda d: d["tests"]["options"].update(lane_changes=lanes(3, 5.0, 0.1, 0.5)),
+            "lane_changes",
+        ),
+        (
+            lambda d: d["tests"]["continuous"].update(lane_changes=lanes(3, 5.0, 0.05, 0.0)),
+            "lane_changes",
+        ),
+        (
+            lambda d: d["tests"]["combined"].update(speed_change_share=0.001),
+            "combined_speed_change",
+        ),
+        (lambda d: d["training"]["hybrid"].update(train_wall_s=300.0), "wall_clock"),
+        (
+            lambda d: d["tests"]["hybrid"]["density"]["centre_offset"].update(mean=[0.4] * 4),
+            "option_setups_centred",
+        ),
+        (
+            lambda d: d["tests"]["hybrid"]["density"]["right_lane_share"].update(
+                mean=[0.4, 0.5, 0.6, 0.7]
+            ),
+            "right_lane_falls",
+        ),
+        (
+            lambda d: d["tests"]["hybrid"].update(overtaking=overtaking("steps")),
+            "velocity_profiles",
+        ),
+        (
+            lambda d: d["tests"]["options"].update(overtaking=overtaking("smooth")),
+            "velocity_profiles",
+        ),
     ],
 )
-def test_each_claim_fails_when_its_measurement_says_so(edit, index):
+def test_each_claim_fails_when_its_measurement_says_so(edit, name):
     d = copy.deepcopy(data())
     edit(d)
     v = verdicts(d)
-    assert v[index] == C.FAILS
-    assert v[:index] + v[index + 1 :] == [C.HOLDS] * 5
+    assert v[name] == C.FAILS
+    assert {k: x for k, x in v.items() if k != name} == {n: C.HOLDS for n in NAMES if n != name}
 
 
 def test_convergence_needs_a_long_enough_budget_and_slow_options():
-    assert verdicts(data(steps=1e5))[2] == C.NOT_MEASURED
+    assert verdicts(data(steps=3e5))["convergence"] == C.NOT_MEASURED
     d = data()
     d["training"]["options"]["reward_mean"] = d["training"]["hybrid"]["reward_mean"]
-    assert verdicts(d)[2] == C.FAILS  # options as fast as hybrid
+    assert verdicts(d)["convergence"] == C.FAILS  # options as fast as hybrid
 
 
 def test_not_measured_without_the_setups_or_events():
     d = data()
     del d["training"]["combined"]
-    assert verdicts(d)[5] == C.NOT_MEASURED
+    v = verdicts(d)
+    assert v["combined_speed_change"] == v["wall_clock"] == v["high_density_best"] == C.NOT_MEASURED
     d = data()
     d["tests"]["hybrid"]["lane_changes"] = lanes(0, float("nan"), float("nan"), float("nan"))
-    assert verdicts(d)[4] == C.NOT_MEASURED
+    assert verdicts(d)["lane_changes"] == C.NOT_MEASURED
     d = data()
     d["tests"]["combined"]["speed_change_share"] = None
-    assert verdicts(d)[5] == C.NOT_MEASURED
+    assert verdicts(d)["combined_speed_change"] == C.NOT_MEASURED
+    d = data()
+    d["train_density_max"] = 50.0  # no test density beyond the training range
+    assert verdicts(d)["high_density_best"] == C.NOT_MEASURED
 
 
 def test_convergence_step_of_a_step_curve():
-    steps = np.arange(10) * 1e4
+    steps = np.arange(21) * 1e4
     curve = np.where(steps >= 4e4, 1.0, 0.0)
-    # the EMA of a step: first within 10 % of the rise of its late level
-    y = C.convergence_step(steps, [curve], alpha=1.0)
-    assert y == 4e4
+    assert C.convergence_step(steps, [curve]) == 4e4
+
+
+def test_a_run_cut_short_while_rising_has_no_convergence_point():
+    """Judged against its own last third, a curve still rising at the end would 'converge'
+    in its final third; the plateau test finds no point."""
+    steps = np.arange(0, 4e5 + 1, 1e4)
+    rising = steps / 4e5
+    assert np.isnan(C.convergence_step(steps, [rising]))
 
 
 def test_convergence_step_does_not_depend_on_the_evaluation_interval():

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from optdrive.experiments import budget_sweep, reproduce, run_units
-from optdrive.experiments.metrics import ema
 from optdrive.experiments.units import load_traces
+from optdrive.rollout.metrics import ema
 
 FIGURES = (
     "training_steps",
@@ -88,7 +88,7 @@ def test_results_match_the_figures_and_the_logs(local_sweep):
         assert d["reward_mean"][p] == pytest.approx(te[p]["density"]["reward_mean"]["mean"])
         assert d["speed_mean"][p] == pytest.approx(te[p]["density"]["speed_mean"]["mean"])
     traces = load_traces(out / "tests" / "options.npz")
-    assert te["options"]["overtaking"]["d"] == pytest.approx(traces["overtaking"]["d"][0].tolist())
+    assert te["options"]["overtaking"]["d"] == pytest.approx(traces["overtaking"].d[0].tolist())
     bars = figs["training_time"]["data"]["bars"]
     assert bars["options"] == pytest.approx(tr["train_wall_s"])
     act = figs["option_activity"]["data"]["options"]

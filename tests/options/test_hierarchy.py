@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 import optdrive
 from optdrive.options import core
 from optdrive.options.core import LL, VD, VI, E, M
-from optdrive.options.hierarchy import MODES, HierarchicalEnv, HierState, random_master
+from optdrive.options.hierarchy import MODES, HierarchicalEnv
+from optdrive.rollout import RandomPolicy, rollout
 from optdrive.sim import SimConfig
 
 from ..sim.helpers import build
@@ -22,7 +23,7 @@ FAR = {"s": 1500.0, "lane": 0, "v": 20.0}
 
 def hier_state(h, vehicles, active=(-1, -1)):
     sim = h.env.with_bounds(build(h.env.road, vehicles, n=4), P)
-    return HierState(sim, jnp.array(active, jnp.int32), h._status(sim, P))
+    return h._hier_state(sim, jnp.array(active, jnp.int32), P)
 
 
 def test_options_mask_keeps_a_running_option_and_overrides():
@@ -84,34 +85,21 @@ DENSE = optdrive.make(config=SimConfig(n_vehicles=80))
 def test_random_master_never_leaves_bounds_nor_collides(mode, seed, density):
     h = HierarchicalEnv(DENSE, mode)
     params = DENSE.default_params.replace(density_min=density, density_max=density)
-    run = _rollout_fn(h, mode)
-    dv, dd, bounds, term, oc = (np.asarray(x) for x in run(jax.random.PRNGKey(seed), params))
-    assert not term.any(), f"ego collision in mode {mode}"
-    tol = 1e-4
-    assert np.all(dv >= bounds[:, 0] - tol) and np.all(dv <= bounds[:, 1] + tol)
-    assert np.all(dd >= bounds[:, 2] - tol) and np.all(dd <= bounds[:, 3] + tol)
+    tr = _rollout_fn(h, mode)(jax.random.PRNGKey(seed), params)
+    assert not np.asarray(tr.collision).any(), f"ego collision in mode {mode}"
+    assert not np.asarray(tr.violation).any(), f"bounds left in mode {mode}"
+    assert np.asarray(tr.alive).all()
 
 
 _ROLLOUTS = {}
 
 
 def _rollout_fn(h, mode, steps=400):
-    if mode in _ROLLOUTS:
-        return _ROLLOUTS[mode]
-
-    def run(key, params):
-        k0, k1 = jax.random.split(key)
-        _, hs = h.reset(k0, params)
-
-        def body(hs, k):
-            ka, ks = jax.random.split(k)
-            a = random_master(mode, ka, h.action_mask(hs))
-            _, hs2, _, term, _, info = h.step(ks, hs, a, params)
-            return hs2, (info["dv"], info["dd"], info["bounds"], term, info["other_collisions"])
-
-        return jax.lax.scan(body, hs, jax.random.split(k1, steps))[1]
-
-    _ROLLOUTS[mode] = jax.jit(run)
+    if mode not in _ROLLOUTS:
+        policy = RandomPolicy(mode)
+        _ROLLOUTS[mode] = jax.jit(
+            lambda k, p: rollout(h, policy, k, steps, params=p, autoreset=True)
+        )
     return _ROLLOUTS[mode]
 
 

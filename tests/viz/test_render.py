@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 import optdrive
-from optdrive.viz import episode_metrics, render_frame, render_rollout, rollout, write_video
+from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.rollout import fixed_policy, rollout
+from optdrive.rollout.metrics import episode_metrics
+from optdrive.viz import render_frame, render_rollout, write_video
 
 STEPS = 60
 
@@ -18,9 +21,15 @@ def env():
     return optdrive.make()
 
 
+def drive(env, policy, key, steps=STEPS):
+    he = HierarchicalEnv(env, "continuous")
+    run = jax.jit(lambda k: rollout(he, fixed_policy(policy, env), k, steps, keep_states=True))
+    return jax.device_get(run(key))
+
+
 @pytest.fixture(scope="module")
 def idm_run(env):
-    return jax.device_get(rollout(env, "idm", STEPS, jax.random.key(0)))
+    return drive(env, "idm", jax.random.key(0))
 
 
 def _at(states, i):
@@ -28,7 +37,7 @@ def _at(states, i):
 
 
 def test_render_frame_shape_and_content(env, idm_run):
-    states, rewards, _ = idm_run
+    states, rewards = idm_run.states, idm_run.reward
     frame = render_frame(env, _at(states, 10), info={"reward": float(rewards[10])})
     assert frame.dtype == np.uint8 and frame.shape == (320, 640, 3)
     assert frame.std() > 5.0 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 10
@@ -39,11 +48,11 @@ def test_render_frame_shape_and_content(env, idm_run):
 
 def test_render_frame_rejects_a_batch(env, idm_run):
     with pytest.raises(ValueError, match="one environment"):
-        render_frame(env, idm_run[0])
+        render_frame(env, idm_run.states)
 
 
 def test_write_gif_roundtrip_and_no_temp_file(env, idm_run, tmp_path):
-    states = idm_run[0]
+    states = idm_run.states
     frames = [render_frame(env, _at(states, i), size=(160, 80)) for i in range(0, 50, 10)]
     path = write_video(frames, tmp_path / "clip.gif", fps=10)
     back = iio.imread(path, index=None)
@@ -76,33 +85,33 @@ def test_mp4_without_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("policy", ["idm", "random", "zero"])
 def test_rollout_metrics_are_finite(env, idm_run, policy):
-    run = idm_run if policy == "idm" else rollout(env, policy, STEPS, jax.random.key(1))
-    states, rewards, infos = run
-    assert rewards.shape == (STEPS,) and states.s.shape == (STEPS, env.config.n_vehicles)
-    m = episode_metrics(env, states, rewards, infos)
-    assert all(isinstance(v, float) and np.isfinite(v) for v in m.values()), m
+    tr = idm_run if policy == "idm" else drive(env, policy, jax.random.key(1))
+    assert tr.reward.shape == (STEPS,) and tr.states.s.shape == (STEPS, env.config.n_vehicles)
+    m = {k: np.asarray(v).item() for k, v in episode_metrics(tr, env.road, 0.1, 150.0).items()}
+    finite = {k: v for k, v in m.items() if k != "following_distance"}
+    assert all(np.isfinite(v) for v in finite.values()), m
     assert 1 <= m["steps"] <= STEPS
-    share = sum(m[f"lane_share_{i}"] for i in range(env.config.n_lanes))
-    assert abs(share - 1.0) < 1e-9
-    if not m["ego_collision"]:
+    if not m["collisions"]:
         assert m["steps"] == STEPS
-    assert 0.0 < m["mean_speed"] < 45.0
+    assert 0.0 < m["speed_mean"] < 45.0
 
 
-def test_rollout_rejects_bad_arguments(env):
+def test_fixed_policies_reject_bad_names_and_modes(env):
     with pytest.raises(ValueError, match="policy"):
-        rollout(env, "greedy", 10, jax.random.key(0))
-    with pytest.raises(ValueError, match="steps"):
-        rollout(env, "idm", 0, jax.random.key(0))
+        fixed_policy("greedy", env)
+    with pytest.raises(ValueError, match="mode"):
+        fixed_policy("idm", env, "options")
 
 
 def test_render_rollout_writes_gif(env, idm_run, tmp_path):
-    states, rewards, infos = idm_run
-    path = render_rollout(
-        env, states, rewards, None, tmp_path / "idm.gif", every=15, infos=infos, size=(160, 80)
-    )
+    path = render_rollout(env, idm_run, tmp_path / "idm.gif", every=15, size=(160, 80))
     assert iio.imread(path, index=None).shape[0] == STEPS // 15
     assert [p.name for p in tmp_path.iterdir()] == ["idm.gif"]
+
+
+def test_render_rollout_needs_states(env, idm_run, tmp_path):
+    with pytest.raises(ValueError, match="keep_states"):
+        render_rollout(env, idm_run.replace(states=None), tmp_path / "x.gif")
 
 
 def test_video_gets_the_usual_permissions(tmp_path):

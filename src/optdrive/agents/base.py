@@ -1,8 +1,8 @@
 """What the learners share: their state, behaviour-policy sampling, Adam and Polyak steps.
 
 A learner is an object of pure methods over a `LearnerState` pytree (jit and vmap them at
-the top). Master actions are stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int):
-  continuous: C = 2, a_disc unused;  options / combined: C = 0;  hybrid: C = 1.
+the top). Master actions are stored as the pair (a_cont (C,), a_disc ()) of its mode
+(`optdrive.options.modes`); `agents.registry` says which learner drives which mode.
 Gradient steps take the step index `step` as an unbatched scalar: the stride conditions
 (`step % stride == 0`) then stay real branches under a vmap over seeds.
 """
@@ -19,6 +19,8 @@ from flax import struct
 from optdrive.agents.config import AgentConfig
 from optdrive.agents.networks import init_twins
 from optdrive.agents.targets import masked_argmax
+from optdrive.options.hierarchy import HierState
+from optdrive.options.modes import get_mode
 
 
 @struct.dataclass
@@ -89,13 +91,13 @@ def twin_mse(q, y):
 
 
 class Learner:
-    """Interface of the four learners (see td3, options_dqn, pdqn)."""
+    """Interface of the learners (see td3, options_dqn, pdqn): one learner drives one mode."""
 
-    setup: str
-    cont_dim: int  # C
-    n_choices: int  # size of the action mask
-
-    def __init__(self, cfg: AgentConfig, obs_size: int):
+    def __init__(self, setup: str, cfg: AgentConfig, obs_size: int):
+        self.mode = get_mode(setup)
+        self.setup = setup
+        self.cont_dim = self.mode.cont_dim  # C
+        self.n_choices = self.mode.n_choices  # size of the action mask
         self.cfg, self.obs_size = cfg, obs_size
         self.tx_critic = optax.adam(cfg.lr_critic)
         self.tx_actor = optax.adam(cfg.lr_actor)
@@ -208,12 +210,13 @@ class Learner:
         return self.random_from_noise(self.act_noise(key), mask)
 
     def master(self, a_cont, a_disc):
-        """Stored pair -> the master action of HierarchicalEnv in this setup's mode."""
-        if self.setup == "continuous":
-            return a_cont
-        if self.setup == "hybrid":
-            return (a_cont[0], a_disc)
-        return a_disc
+        """Stored pair -> the master action of HierarchicalEnv in this learner's mode."""
+        return self.mode.master(a_cont, a_disc)
+
+    def lateral_available(self, hs: HierState):
+        """The transition's "avail" entry in state hs: (n,) bool. Only P-DQN's actor loss
+        reads it (the lateral options available in s, O_av_d(s)); zeros elsewhere."""
+        return jnp.zeros(self.n_choices, bool)
 
     def example_transition(self) -> dict:
         """One transition as the replay buffer stores it (shapes and dtypes)."""
@@ -228,21 +231,3 @@ class Learner:
             "next_mask": jnp.zeros(n, bool),  # open choices in s' given the options of s
             "avail": jnp.zeros(n, bool),  # lateral options available (initiation) in s
         }
-
-
-SETUPS = ("continuous", "options", "combined", "hybrid")
-
-
-def make_learner(setup: str, cfg: AgentConfig, obs_size: int) -> Learner:
-    """The learner of `setup` (one of SETUPS)."""
-    from optdrive.agents.options_dqn import OptionsDQN
-    from optdrive.agents.pdqn import PDQN
-    from optdrive.agents.td3 import TD3
-
-    if setup == "continuous":
-        return TD3(cfg, obs_size)
-    if setup in ("options", "combined"):
-        return OptionsDQN(cfg, obs_size, combined=setup == "combined")
-    if setup == "hybrid":
-        return PDQN(cfg, obs_size)
-    raise ValueError(f"setup={setup!r}: must be one of {SETUPS}")

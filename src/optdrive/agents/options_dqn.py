@@ -29,12 +29,10 @@ from optdrive.agents.targets import clipped_double_option_target, pick
 
 
 class OptionsDQN(Learner):
-    cont_dim = 0
+    """The options and combined setups (one output per choice of the mode's mask)."""
 
-    def __init__(self, cfg, obs_size, combined: bool = False):
-        super().__init__(cfg, obs_size)
-        self.setup = "combined" if combined else "options"
-        self.n_choices = 16 if combined else 6
+    def __init__(self, setup, cfg, obs_size):
+        super().__init__(setup, cfg, obs_size)
         self.qnet = QNetwork(self.n_choices, cfg.critic_hidden)
 
     def init(self, key) -> LearnerState:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from optdrive.agents.base import (
     Learner,
@@ -31,17 +32,20 @@ from optdrive.agents.targets import (
     pick,
     smoothness,
 )
+from optdrive.options.core import LATERAL
+
+_LAT = np.array(LATERAL, np.int32)
 
 
 class PDQN(Learner):
-    setup = "hybrid"
-    cont_dim = 1
-    n_choices = 4
-
-    def __init__(self, cfg, obs_size):
-        super().__init__(cfg, obs_size)
+    def __init__(self, setup, cfg, obs_size):
+        super().__init__(setup, cfg, obs_size)
         self.critic = HybridCritic(self.n_choices, cfg.critic_hidden)
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
+
+    def lateral_available(self, hs):
+        """O_av_d(s) (4,) bool: the lateral options available in s (the actor loss's sum)."""
+        return hs.status.available[_LAT]
 
     def init(self, key) -> LearnerState:
         return self.init_actor_critic(key)

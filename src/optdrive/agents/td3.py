@@ -28,12 +28,8 @@ from optdrive.agents.targets import smoothness, td3_target
 
 
 class TD3(Learner):
-    setup = "continuous"
-    cont_dim = 2
-    n_choices = 1
-
-    def __init__(self, cfg, obs_size):
-        super().__init__(cfg, obs_size)
+    def __init__(self, setup, cfg, obs_size):
+        super().__init__(setup, cfg, obs_size)
         self.critic = Critic(cfg.critic_hidden)
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
 

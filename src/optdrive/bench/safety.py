@@ -8,101 +8,56 @@ cut-in many times).
 
 With `--no-safety-too`, the same random masters also drive with the safety layer off
 (physical limits only, options unconstrained), so its effect is a measured figure.
-Lane changes are measured the same way in every mode, from the ego's lateral motion: one
-starts when the ego leaves the band |c0| < 0.25 m around its lane centre and completes
-when it is centred (|c0| < 0.05 m, the options' tolerance) in another lane; coming back
-centred to the same lane abandons it. Its time runs from the last step the ego was
-centred in the old lane to the first step it is centred in the new one.
+Lane changes are measured the same way in every mode, from the ego's lateral motion, as
+everywhere (`optdrive.rollout.metrics.lane_change_steps`).
 """
 
 from __future__ import annotations
 
 import json as jsonlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from optdrive.options.hierarchy import MODES, HierarchicalEnv, random_master
+from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.options.modes import MODES
+from optdrive.rollout import IDMPolicy, RandomPolicy, rollout
+from optdrive.rollout.metrics import lane_change_steps
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
-from optdrive.sim.idm_ego import idm_ego_action
 from optdrive.sim.road import ROAD_PRESETS
 
-BAND = 0.25
-"""Leaving this distance (m) from the lane centre starts a lane change."""
-CENTRED = 0.05
-"""Within this distance (m) of a lane centre the ego is centred (start and end times)."""
 CUT_IN_STEPS = 150
 """Episode length (steps) of the cut-in cells: the cut-in is over within a few seconds."""
 ROADS = ("circuit", "hwsim")
 """The road presets with curves (the paper's 3-lane highway of straight and curved parts)."""
-
-
-def _lane_and_offset(road, d):
-    lane = road.lane_of(d)
-    return lane, jnp.abs(road.lane_center(lane) - d)
+DRIVERS = (*MODES, "idm")
 
 
 def _cell_runner(env: Env, driver: str, steps: int):
-    """jit(run(keys (B,), params batched (B,))) -> per-env totals, for one driver."""
-    road = env.road
-    h = HierarchicalEnv(env, "continuous" if driver == "idm" else driver)
+    """jit(run(keys (B,), params batched (B,))) -> per-env totals, for one driver: counts
+    (B, 6) (ego collisions, bound violations, lane changes started, completed, steps with
+    collisions between others, those collisions) and the completed changes' time (B,) (s)."""
+    mode = "continuous" if driver == "idm" else driver
+    he = HierarchicalEnv(env, mode)
+    policy = IDMPolicy(env) if driver == "idm" else RandomPolicy(mode)
 
     def run_one(key, params):
-        k0, k1 = jax.random.split(key)
-        _, hs = h.reset(k0, params)
-        zero = jnp.zeros((), jnp.int32)
-        lane0, _ = _lane_and_offset(road, hs.sim.d[0])
-        # tracker: (last centred lane, its step, lane change origin or -1, its start step)
-        track0 = (lane0, zero, -jnp.ones((), jnp.int32), zero)
-        carry0 = (hs, track0, jnp.zeros(6, jnp.int32), 0.0)
-
-        def body(carry, k):
-            hs, (c_lane, c_t, origin, t0), cnt, lc_time = carry
-            ka, ks = jax.random.split(k)
-            if driver == "idm":
-                a = idm_ego_action(env, hs.sim, params)
-            else:
-                a = random_master(driver, ka, h.action_mask(hs))
-            _, hs2, _, term, trunc, info = h.step(ks, hs, a, params)
-            tol = 1e-4
-            b = info["bounds"]
-            viol = (
-                (info["dv"] < b[0] - tol)
-                | (info["dv"] > b[1] + tol)
-                | (info["dd"] < b[2] - tol)
-                | (info["dd"] > b[3] + tol)
-            )
-            t = hs.sim.t + 1
-            lane, off = _lane_and_offset(road, hs2.sim.d[0])
-            centred = off < CENTRED
-            start = (origin < 0) & (off >= BAND)
-            arrive = (origin >= 0) & centred
-            done_lc = arrive & (lane != origin)
-            lc_time = lc_time + jnp.where(done_lc, (t - t0) * env.config.dt, 0.0)
-            t0 = jnp.where(start, c_t, t0)
-            origin = jnp.where(start, c_lane, jnp.where(arrive, -1, origin))
-            c_lane = jnp.where(centred, lane, c_lane)
-            c_t = jnp.where(centred, t, c_t)
-            ended = term | trunc  # the tracker restarts with the next episode
-            lane_r, _ = _lane_and_offset(road, hs2.sim.d[0])
-            track = (
-                jnp.where(ended, lane_r, c_lane),
-                jnp.where(ended, 0, c_t),
-                jnp.where(ended, -1, origin),
-                t0,
-            )
-            oc = info["other_collisions"]
-            add = jnp.stack([term, viol, start & ~ended, done_lc & ~ended, oc > 0, oc]).astype(
-                jnp.int32
-            )
-            return (hs2, track, cnt + add, lc_time), None
-
-        carry, _ = jax.lax.scan(body, carry0, jax.random.split(k1, steps))
-        return carry[2], carry[3]
+        tr = rollout(he, policy, key, steps, params=params, autoreset=True)
+        lc = lane_change_steps(tr.d, tr.alive, tr.first, env.road, env.config.dt)
+        parts = (
+            tr.collision,
+            tr.violation,
+            lc["started"],
+            lc["completed"],
+            tr.other_collisions > 0,
+            tr.other_collisions,
+        )
+        counts = jnp.stack([jnp.sum(x, dtype=jnp.int32) for x in parts])
+        return counts, jnp.sum(lc["time"])
 
     return jax.jit(jax.vmap(run_one))
 
@@ -124,7 +79,7 @@ class SafetyBench:
     envs: int = 8
     """Environments per cell (at the default steps, each runs for a whole 5000-step episode
     at --steps 2000000)."""
-    drivers: tuple[str, ...] = field(default_factory=lambda: (*MODES, "idm"))
+    drivers: tuple[str, ...] = DRIVERS
     """Which drivers: continuous, options, combined, hybrid, idm."""
     no_safety_too: bool = True
     """Also run the random masters with the safety layer off and report their collisions."""
@@ -136,8 +91,8 @@ class SafetyBench:
 def _check(cfg: SafetyBench) -> tuple[str, ...]:
     """Validate `cfg`; returns the traffic mixes with 'all' expanded."""
     for d in cfg.drivers:
-        if d not in (*MODES, "idm"):
-            raise ValueError(f"drivers: {d!r} is not one of {(*MODES, 'idm')}")
+        if d not in DRIVERS:
+            raise ValueError(f"drivers: {d!r} is not one of {DRIVERS}")
     traffic = tuple(TRAFFIC_MIXES) if "all" in cfg.traffic else tuple(cfg.traffic)
     for m in traffic:
         if m not in TRAFFIC_MIXES:

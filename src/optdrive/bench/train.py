@@ -26,7 +26,9 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-SETUPS = ("continuous", "options", "combined", "hybrid")
+from optdrive.options.modes import MODES
+
+SETUPS = tuple(MODES)
 
 
 @dataclass

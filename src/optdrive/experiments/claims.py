@@ -1,16 +1,9 @@
 """The paper's claims beside our measurements: holds / does not hold / not measured.
 
-Each check reads the report's data (`report.collect`) and returns one row
-{claim, measured, verdict}. The thresholds that turn the paper's words into tests:
-  converged: the mean evaluation curve over seeds first comes within 10 % of its total
-    rise of its level over the last third of training; "about 2e5" is <= 3e5, and the
-    budget must reach 3e5 steps per seed to tell. Not the EMA (0.1) of the figures: its
-    lag is ~1/alpha evaluations, so it would date convergence by the evaluation interval
-    (with the paper's every 10 episodes, ~5e5 steps late);
-  "about 5 s with little spread, no overshoot": mean in [4, 6] s, std <= 0.5 s, largest
-    overshoot <= 0.1 m, for every option setup; "more variable": the continuous setup's std
-    of lane-change times above every option setup's;
-  "a measurable share": >= 1 % of the steps with a lane-change option active.
+Each check reads the report's data (`report.collect`) and returns one row {claim,
+measured, verdict, test}: `test` says in words what turns the paper's sentence into a
+verdict (the report prints it, so a failing row says why). The thresholds are the
+module's constants; none is tuned to a result.
 """
 
 from __future__ import annotations
@@ -19,24 +12,44 @@ import numpy as np
 
 HOLDS, FAILS, NOT_MEASURED = "holds", "does not hold", "not measured"
 OPTION_SETUPS = ("options", "combined", "hybrid")
-CONVERGED_BY, MIN_STEPS_TO_TELL = 3e5, 3e5
+CONVERGED_BY = 3e5
+"""'About 2e5 steps' read as by 3e5 environment steps per seed."""
+PLATEAU_TOL = 0.1
+"""A converged curve stays within this share of its total rise of its later mean."""
+PLATEAU_TAIL = 1e5
+"""... for at least this many environment steps after the convergence point."""
+SLOWDOWN = {"options": 0.10, "combined": 0.20, "hybrid": 0.30}
+"""The paper's wall-clock slowdowns against continuous; 'roughly' = within SLOWDOWN_TOL."""
+SLOWDOWN_TOL = 0.10
+CENTRED_M = 0.10
+"""'Almost no deviation from the lane centre': a mean centre offset below this (m)."""
+JUMP_MS2 = 0.5
+"""A 'discrete jump' of the velocity: the acceleration changes by more than this (m/s^2)
+from one 0.1 s step to the next (a jerk above 5 m/s^3)."""
 
 
-def _row(claim, measured, verdict):
-    return {"claim": claim, "measured": measured, "verdict": verdict}
+def _row(claim, measured, verdict, test=""):
+    return {"claim": claim, "measured": measured, "verdict": verdict, "test": test}
 
 
 def convergence_step(env_steps, curves, alpha: float = 1.0) -> float:
-    """First step at which the mean curve (EMA-smoothed if alpha < 1) is within 10 % of its
-    rise of its level over the last third."""
-    from optdrive.experiments.metrics import ema
+    """First step from which the mean curve (EMA-smoothed if alpha < 1) stays within
+    PLATEAU_TOL of its total rise of its own mean from there on, with at least PLATEAU_TAIL
+    steps of curve after it; NaN if it never settles. The level comes from the curve after
+    the point, not from the end of the run: a run cut short while still rising has no
+    convergence point (it leaves any band it entered), rather than one dated against its
+    unfinished last third."""
+    from optdrive.rollout.metrics import ema
 
+    x = np.asarray(env_steps, np.float64)
     y = ema(np.mean(np.asarray(curves, np.float64), axis=0), alpha)
-    n = len(y)
-    level = y[-max(n // 3, 1) :].mean()
-    tol = 0.1 * abs(level - y[0])
-    hit = np.flatnonzero(y >= level - tol)
-    return float(env_steps[hit[0]]) if hit.size else float("nan")
+    tol = PLATEAU_TOL * max(float(y.max() - y[0]), 1e-9)
+    for i in range(len(y)):
+        if x[-1] - x[i] < PLATEAU_TAIL:
+            break
+        if np.all(np.abs(y[i:] - y[i:].mean()) <= tol):
+            return float(x[i])
+    return float("nan")
 
 
 def no_crashes(data):
@@ -49,6 +62,7 @@ def no_crashes(data):
         "No crashes in training and evaluation",
         f"ego collisions: {n_tr} in training, {n_ev} in evaluations, {n_te} in the tests",
         HOLDS if ok else FAILS,
+        "no ego collision anywhere",
     )
 
 
@@ -63,7 +77,8 @@ def hybrid_best(data):
     if min(len(t["final_scores"]) for t in tr.values()) < 2:
         return _row(claim, text + " (one seed: no spread)", NOT_MEASURED)
     ok = max(score, key=score.get) == "hybrid" and min(spread, key=spread.get) == "hybrid"
-    return _row(claim, "mean reward after 2/3 of training: " + text, HOLDS if ok else FAILS)
+    test = "hybrid has the highest mean and the smallest max - min over seeds"
+    return _row(claim, "mean reward after 2/3 of training: " + text, HOLDS if ok else FAILS, test)
 
 
 def convergence(data):
@@ -72,13 +87,19 @@ def convergence(data):
     if not {"continuous", "hybrid", "options"} <= set(tr):
         return _row(claim, "needs the continuous, hybrid and options setups", NOT_MEASURED)
     conv = {s: convergence_step(t["env_steps"], t["reward_mean"]) for s, t in tr.items()}
-    text = "; ".join(f"{s} {conv[s]:.3g}" for s in tr) + " steps"
+    text = "; ".join(f"{s} {conv[s]:.3g}" for s in tr) + " steps (nan: not settled)"
+    test = (
+        f"converged = the mean curve stays within {PLATEAU_TOL:.0%} of its rise of its later "
+        f"mean for >= {PLATEAU_TAIL:.0e} steps; continuous and hybrid by {CONVERGED_BY:.0e}, "
+        "options later (or never)"
+    )
     total = tr["hybrid"]["env_steps"][-1]
-    if total < MIN_STEPS_TO_TELL:
-        return _row(claim, f"{text}; training stopped at {total:.3g} steps per seed", NOT_MEASURED)
-    fast = max(conv["continuous"], conv["hybrid"])
-    ok = fast <= CONVERGED_BY and conv["options"] > fast
-    return _row(claim, text, HOLDS if ok else FAILS)
+    if total < CONVERGED_BY + PLATEAU_TAIL:
+        why = f"; training stopped at {total:.3g} steps per seed (too short to tell)"
+        return _row(claim, text + why, NOT_MEASURED, test)
+    fast = max(conv["continuous"], conv["hybrid"])  # NaN if either never settles
+    ok = fast <= CONVERGED_BY and not conv["options"] <= fast
+    return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def beats_idm(data):
@@ -99,7 +120,7 @@ def beats_idm(data):
         f"{wins} of {total} (policy, density) pairs at densities {list(dens)}; "
         f"smallest margin {worst:+.3f}"
     )
-    return _row(claim, text, HOLDS if wins == total else FAILS)
+    return _row(claim, text, HOLDS if wins == total else FAILS, "higher mean reward in every pair")
 
 
 def lane_changes(data):
@@ -126,11 +147,16 @@ def lane_changes(data):
         if s in OPTION_SETUPS:
             ok &= 4.0 <= t["mean"] <= 6.0 and t["std"] <= 0.5 and o["max"] <= 0.1
     text = "; ".join(parts) or "no lane changes"
+    test = (
+        "one change runs from leaving the old lane's centre band to arriving centred in the "
+        "new one; option setups: mean in [4, 6] s, std <= 0.5 s, overshoot <= 0.1 m; "
+        "continuous: a larger std than each option setup"
+    )
     if missing or "continuous" not in stds or not set(OPTION_SETUPS) & set(stds):
         why = f" (no lane changes: {', '.join(missing)})" if missing else ""
-        return _row(claim, text + why, NOT_MEASURED)
+        return _row(claim, text + why, NOT_MEASURED, test)
     ok &= all(stds["continuous"] > stds[s] for s in OPTION_SETUPS if s in stds)
-    return _row(claim, text, HOLDS if ok else FAILS)
+    return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def combined_speed_change(data):
@@ -144,10 +170,112 @@ def combined_speed_change(data):
         claim,
         f"{100 * share:.1f} % of its lane-change steps have a velocity change option active",
         HOLDS if share >= 0.01 else FAILS,
+        ">= 1 % of its lane-change-option steps",
     )
 
 
-CHECKS = (no_crashes, hybrid_best, convergence, beats_idm, lane_changes, combined_speed_change)
+def _density_means(data, setup, metric):
+    d = data["tests"][setup]["density"]
+    return np.asarray(d["densities"], np.float64), np.asarray(d[metric]["mean"], np.float64)
+
+
+def high_density_best(data):
+    claim = "Continuous and hybrid outperform the other policies at densities not seen in training"
+    need = {"continuous", "hybrid", "options", "combined"}
+    if not need <= set(data["training"]):
+        return _row(claim, "needs all four setups", NOT_MEASURED)
+    top = data.get("train_density_max")
+    dens, _ = _density_means(data, "hybrid", "reward_mean")
+    sel = dens > top if top is not None else np.zeros_like(dens, bool)
+    test = f"mean reward over the test densities above the training range (> {top}): "
+    test += "continuous and hybrid each above options and combined"
+    if not sel.any():
+        return _row(claim, "no test density above the training range", NOT_MEASURED, test)
+    score = {s: float(_density_means(data, s, "reward_mean")[1][sel].mean()) for s in need}
+    text = "; ".join(f"{s} {score[s]:.3f}" for s in sorted(score)) + f" at {dens[sel].tolist()}"
+    ok = min(score["continuous"], score["hybrid"]) > max(score["options"], score["combined"])
+    return _row(claim, text, HOLDS if ok else FAILS, test)
+
+
+def wall_clock(data):
+    claim = "Options, combined and hybrid train about 10 / 20 / 30 % slower than continuous"
+    tr = data["training"]
+    if not {"continuous", *SLOWDOWN} <= set(tr):
+        return _row(claim, "needs all four setups", NOT_MEASURED)
+    base = tr["continuous"]["train_wall_s"]
+    slow = {s: tr[s]["train_wall_s"] / base - 1.0 for s in SLOWDOWN}
+    text = "; ".join(f"{s} {slow[s]:+.0%}" for s in SLOWDOWN) + " (training wall-clock)"
+    ok = all(abs(slow[s] - SLOWDOWN[s]) <= SLOWDOWN_TOL for s in SLOWDOWN)
+    test = f"each slowdown within {SLOWDOWN_TOL:.0%} of the paper's"
+    return _row(claim, text, HOLDS if ok else FAILS, test)
+
+
+def option_setups_centred(data):
+    claim = "Option setups stay centred in their lane (almost no deviation from the centre)"
+    setups = [s for s in OPTION_SETUPS if s in data["training"]]
+    if not setups or "continuous" not in data["training"]:
+        return _row(claim, "needs the continuous setup and an option setup", NOT_MEASURED)
+    off = {
+        s: float(np.nanmean(_density_means(data, s, "centre_offset")[1])) for s in data["training"]
+    }
+    text = "; ".join(f"{s} {off[s]:.3f} m" for s in off) + " (mean over the test densities)"
+    ok = all(off[s] <= CENTRED_M and off[s] < off["continuous"] for s in setups)
+    test = f"each option setup below {CENTRED_M} m and below continuous"
+    return _row(claim, text, HOLDS if ok else FAILS, test)
+
+
+def right_lane_falls(data):
+    claim = "Continuous and hybrid use the right lane less in denser traffic"
+    if not {"continuous", "hybrid"} <= set(data["training"]):
+        return _row(claim, "needs the continuous and hybrid setups", NOT_MEASURED)
+    slopes = {}
+    for s in ("continuous", "hybrid"):
+        x, y = _density_means(data, s, "right_lane_share")
+        ok = np.isfinite(y)
+        slopes[s] = float(np.polyfit(x[ok], y[ok], 1)[0]) if ok.sum() >= 2 else float("nan")
+    text = "; ".join(f"{s} {1000 * v:+.1f} %-points per 10 veh/km/lane" for s, v in slopes.items())
+    test = "least-squares slope of the right-lane share against density < 0 for both"
+    return _row(claim, text, HOLDS if all(v < 0 for v in slopes.values()) else FAILS, test)
+
+
+def velocity_profiles(data):
+    claim = (
+        "On the overtaking benchmark hybrid has the smoothest velocity; single and combined "
+        "options show discrete jumps"
+    )
+    te, tr = data["tests"], data["training"]
+    if not {"hybrid", "options", "combined"} <= set(tr):
+        return _row(claim, "needs the hybrid, options and combined setups", NOT_MEASURED)
+    rms, jumps = {}, {}
+    for s in tr:
+        v = np.asarray(te[s]["overtaking"]["v"], np.float64)
+        t = np.asarray(te[s]["overtaking"]["t"], np.float64)
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 0.1
+        da = np.diff(v, 2) / dt  # change of the acceleration per step (m/s^2)
+        rms[s] = float(np.sqrt(np.mean((da / dt) ** 2))) if da.size else float("nan")
+        jumps[s] = int((np.abs(da) > JUMP_MS2).sum())
+    text = "; ".join(f"{s}: RMS jerk {rms[s]:.2f} m/s^3, {jumps[s]} jumps" for s in tr)
+    ok = min(rms, key=rms.get) == "hybrid" and jumps["options"] > 0 and jumps["combined"] > 0
+    test = (
+        "hybrid has the lowest RMS jerk of the speed; options and combined each at least one "
+        f"step where the acceleration changes by > {JUMP_MS2} m/s^2"
+    )
+    return _row(claim, text, HOLDS if ok else FAILS, test)
+
+
+CHECKS = (
+    no_crashes,
+    hybrid_best,
+    convergence,
+    beats_idm,
+    high_density_best,
+    lane_changes,
+    combined_speed_change,
+    wall_clock,
+    option_setups_centred,
+    right_lane_falls,
+    velocity_profiles,
+)
 
 
 def claims(data: dict) -> list[dict]:

@@ -13,8 +13,8 @@ import json
 from dataclasses import dataclass
 from typing import Literal
 
-from optdrive.agents.base import SETUPS
 from optdrive.agents.config import AgentConfig
+from optdrive.agents.registry import SETUPS
 from optdrive.train.config import TrainConfig
 
 IDM = "idm"
@@ -200,6 +200,9 @@ class Overrides:
     """Steps T per training episode (default: the budget's)."""
     eval_every: int | None = None
     """Evaluate every this many episodes (default: the budget's)."""
+    traffic: str | None = None
+    """Traffic mix of training and of the tests (every policy, IDM/MOBIL included, meets
+    the same): one of optdrive.sim.config.TRAFFIC_MIXES (default: the budget's)."""
     test_steps: int | None = None
     """Steps per test episode at each density (default: the budget's)."""
     test_episodes: int | None = None
@@ -213,4 +216,4 @@ class Overrides:
         return dataclasses.replace(sweep, train=sweep.train.replace(**train), **given)
 
 
-TRAIN_FIELDS = ("seeds", "episodes", "episode_steps", "eval_every")  # of Sweep.train
+TRAIN_FIELDS = ("seeds", "episodes", "episode_steps", "eval_every", "traffic")  # Sweep.train

@@ -37,6 +37,8 @@ import tyro
 
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.rollout import rollout
+from optdrive.rollout.metrics import episode_metrics
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density
 from optdrive.sim.env import Env
@@ -65,26 +67,27 @@ def _blocked(road, sim, lane, params):
     return (gap < BLOCK_GAP) & (vl < params.speed_limit - BLOCK_DV)
 
 
-def scripted_act(he: HierarchicalEnv, script: str):
-    """act(hs, params) -> option id (options mode) of the `follow` or `overtake` script."""
-    road = he.env.road
+@dataclass(frozen=True, eq=False)
+class ScriptedPolicy:
+    """The `follow` or `overtake` script as a rollout Policy (options mode)."""
 
-    def act(hs, params):
-        mask = he.action_mask(hs)
-        sim = hs.sim
+    he: HierarchicalEnv
+    script: str
+    mode: str = "options"
+
+    def act(self, key, hs, obs, params, env_params):
+        road, sim = self.he.env.road, hs.sim
         v, lane = sim.v[0], road.lane_of(sim.d[0])
         # longitudinal preference: up to the limit, else hold, else slow down, else brake
-        up = v < params.speed_limit - 0.5 * he.oparams.delta_v
+        up = v < env_params.speed_limit - 0.5 * self.he.oparams.delta_v
         score = jnp.zeros(6).at[E].set(1.0).at[VD].set(2.0).at[M].set(3.0)
         score = score.at[VI].set(jnp.where(up, 4.0, 0.5))
-        if script == "overtake":
-            go_left = _blocked(road, sim, lane, params)
-            go_right = (lane > 0) & ~_blocked(road, sim, jnp.maximum(lane - 1, 0), params)
+        if self.script == "overtake":
+            go_left = _blocked(road, sim, lane, env_params)
+            go_right = (lane > 0) & ~_blocked(road, sim, jnp.maximum(lane - 1, 0), env_params)
             score = score.at[LL].set(jnp.where(go_left, 5.0, 0.0))
             score = score.at[LR].set(jnp.where(go_right & ~go_left, 5.0, 0.0))
-        return jnp.argmax(jnp.where(mask, score, -1.0)).astype(jnp.int32)
-
-    return act
+        return jnp.argmax(jnp.where(hs.mask, score, -1.0)).astype(jnp.int32)
 
 
 def lane_change_reasons(he: HierarchicalEnv, hs):
@@ -110,57 +113,58 @@ def lane_change_reasons(he: HierarchicalEnv, hs):
 
 
 def _runner(he: HierarchicalEnv, script: str, steps: int, gamma: float):
-    """jit(vmap(keys, params)) -> per-episode return, mean reward, collisions, and the
-    per-step counts of decision states by lane-change reason (all and blocked)."""
+    """jit(vmap(keys, params)) -> per-step rows of the scripted episodes: reward r, its
+    discount gamma^t, alive, the ego's collision, lane, v, d, lateral option, and what
+    the probe reads in each state acted in (decision state, blocked, lane-change
+    reasons, the blocking leader's speed)."""
     road = he.env.road
-    act = scripted_act(he, script)
+    policy = ScriptedPolicy(he, script)
+
+    def probe(hs, params):
+        pv = hs.active[0]
+        decision = (pv < 0) | hs.status.terminates[jnp.maximum(pv, 0)]
+        lane = road.lane_of(hs.sim.d[0])
+        gap, vl = _leader(road, hs.sim, lane)
+        return {
+            "decision": decision,
+            "blocked": _blocked(road, hs.sim, lane, params) & decision,
+            "why": lane_change_reasons(he, hs),
+            "lead_v": jnp.where(gap < BLOCK_GAP, vl, jnp.nan),
+        }
 
     def episode(key, params):
-        _, hs = he.reset(key, params)
-
-        def body(carry, k):
-            hs, disc = carry
-            pv = hs.active[0]
-            decision = (pv < 0) | hs.status.terminates[jnp.maximum(pv, 0)]
-            lane = road.lane_of(hs.sim.d[0])
-            gap, vl = _leader(road, hs.sim, lane)
-            block = _blocked(road, hs.sim, lane, params)
-            why = lane_change_reasons(he, hs)
-            a = act(hs, params)
-            _, hs2, r, term, _, info = he.step_env(k, hs, a, params)
-            row = {
-                "r": r,
-                "disc": disc,
-                "term": term,
-                "decision": decision,
-                "blocked": block & decision,
-                "why": why,
-                "lead_v": jnp.where(gap < BLOCK_GAP, vl, jnp.nan),
-                "lane": road.lane_of(hs2.sim.d[0]),
-                "v": hs2.sim.v[0],
-                "d": hs2.sim.d[0],
-                "lat": info["active_options"][1],
-            }
-            return (hs2, disc * gamma), row
-
-        keys = jax.random.split(key, steps)
-        _, rows = jax.lax.scan(body, (hs, jnp.ones(())), keys)
-        return rows
+        tr = rollout(he, policy, key, steps, params=params, probe=probe)
+        return {
+            "r": tr.reward,
+            "disc": gamma ** jnp.arange(steps, dtype=jnp.float32),
+            "alive": tr.alive,
+            "term": tr.collision,
+            "lane": road.lane_of(tr.d),
+            "v": tr.v,
+            "d": tr.d,
+            "lat": tr.lat,
+            "lane_changes": episode_metrics(tr, road, he.env.config.dt, he.env.config.d_max)[
+                "lane_changes"
+            ],
+            **{k: v & tr.alive if v.dtype == bool else v for k, v in tr.probe.items()},
+        }
 
     return jax.jit(jax.vmap(episode, in_axes=(0, None)))
 
 
 def _summary(rows):
-    r, disc, term = rows["r"], rows["disc"], rows["term"]
-    alive = np.cumsum(term, axis=1) - term == 0  # steps up to and including a collision
+    r, disc, alive = rows["r"], rows["disc"], rows["alive"]
     ret = (r * disc * alive).sum(axis=1)
     return {
         "return_mean": float(ret.mean()),
         "return_min": float(ret.min()),
         "return_max": float(ret.max()),
         "reward_per_step": float((r * alive).sum() / alive.sum()),
-        "collisions": int(term.sum()),
-        "lane_changes_started": int(((rows["lat"] == LL) | (rows["lat"] == LR)).sum()),
+        "collisions": int(rows["term"].sum()),
+        "lane_changes": int(rows["lane_changes"].sum()),
+        "lane_change_option_steps": int(
+            (((rows["lat"] == LL) | (rows["lat"] == LR)) & alive).sum()
+        ),
         "returns": [float(x) for x in ret],
     }
 
@@ -193,7 +197,8 @@ def lateral_q(run_dir: Path) -> dict:
     """
     from optdrive.agents.base import first_twin
     from optdrive.options.core import LATERAL
-    from optdrive.train.policy import load_policy
+    from optdrive.options.modes import N_LAT
+    from optdrive.train.policy import Run
     from optdrive.train.run import load_run_config
 
     cfg = load_run_config(run_dir)
@@ -204,15 +209,15 @@ def lateral_q(run_dir: Path) -> dict:
     episodes = sorted(int(p.stem[2:]) for p in (run_dir / "params").glob("ep*.npz"))
     out = {"setup": cfg.setup, "episodes": episodes, "q": []}
     for ep in episodes:
-        _, trainer, ls, _ = load_policy(run_dir, str(ep))
-        lrn = trainer.learner
+        run = Run.load(run_dir, str(ep))
+        lrn, ls = run.learner, run.params
 
         def q_of(critic, actor, lrn=lrn):
             if cfg.setup == "hybrid":
                 return lrn.critic.apply(first_twin(critic), obs, lrn.actor.apply(actor, obs))
             q = lrn.qnet.apply(first_twin(critic), obs)
             if cfg.setup == "combined":
-                return q.reshape(4, 4).max(axis=0)  # a = 4 i_v + i_d
+                return q.reshape(-1, N_LAT).max(axis=0)  # modes.combined_index
             return q[jnp.asarray(LATERAL)]
 
         q = np.asarray(jax.vmap(q_of)(ls.critic, ls.actor))  # (seeds, 4)
@@ -220,7 +225,7 @@ def lateral_q(run_dir: Path) -> dict:
     if cfg.setup == "options":
         open_lat = mask[np.asarray(LATERAL)]
     elif cfg.setup == "combined":
-        open_lat = mask.reshape(4, 4).any(axis=0)
+        open_lat = mask.reshape(-1, N_LAT).any(axis=0)
     else:
         open_lat = mask
     out["open_at_start"] = dict(zip(LATERAL_NAMES, (bool(x) for x in open_lat), strict=True))
@@ -385,14 +390,17 @@ def write_markdown(res: dict, path: Path) -> None:
     ln = ["# Diagnosis: why the option policies do not overtake", ""]
     ln += ["`python -m optdrive.experiments.diagnose`; every number is in diagnosis.json.", ""]
     ln += ["## 1. Scripted option sequences (options mode), return with gamma = 0.99", ""]
-    ln += ["| where | script | return | reward / step | lane-change steps | collisions |"]
-    ln += ["|---|---|---|---|---|---|"]
+    ln += [
+        "| where | script | return | reward / step | lane changes | lane-change option steps "
+        "| collisions |"
+    ]
+    ln += ["|---|---|---|---|---|---|---|"]
     for where in ("overtaking", "training_states"):
         for s in ("follow", "overtake"):
             r = res[where][s]
             ln.append(
                 f"| {where} | {s} | {r['return_mean']:.2f} | {r['reward_per_step']:.3f} "
-                f"| {r['lane_changes_started']} | {r['collisions']} |"
+                f"| {r['lane_changes']} | {r['lane_change_option_steps']} | {r['collisions']} |"
             )
     g = res["training_states"]["overtake_minus_follow"]
     ln += [

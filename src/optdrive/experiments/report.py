@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from optdrive.experiments import metrics as M
 from optdrive.experiments.claims import claims
 from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.units import load_traces, run_dir
 from optdrive.options.core import OPTION_NAMES
+from optdrive.rollout import metrics as M
 from optdrive.sim.config import SimConfig
 from optdrive.train.logs import read_csv
 
@@ -76,8 +76,10 @@ def training_data(out: Path, sw: Sweep, setup: str, results: dict) -> dict:
     }
 
 
-def _curve_band(t: dict, x_key: str) -> dict:
-    sm = M.ema(np.asarray(t["reward_mean"]), 0.1)
+def _curve_band(t: dict, x_key: str, alpha: float = 0.1) -> dict:
+    """Mean and min-max band over seeds of the evaluation curves, EMA(alpha)-smoothed per
+    seed (alpha = 1: the raw evaluation means)."""
+    sm = M.ema(np.asarray(t["reward_mean"]), alpha)
     return {
         x_key: t[x_key],
         "mean": sm.mean(0).tolist(),
@@ -88,14 +90,15 @@ def _curve_band(t: dict, x_key: str) -> dict:
 
 # -- tests ---------------------------------------------------------------------------------
 def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
-    sim = SimConfig(road=sw.train.road, n_vehicles=sw.train.n_vehicles)
+    import jax
+
     from optdrive.sim.road import make_road
 
-    road = make_road(sim)
-    lw, nl, dt, dmax = road.lane_width, road.n_lanes, sim.dt, sim.d_max
+    sim = SimConfig(road=sw.train.road, n_vehicles=sw.train.n_vehicles)
+    road, dt, dmax = make_road(sim), sim.dt, sim.d_max
     tr = load_traces(out / result["traces"])
     dens, over = tr["density"], tr["overtaking"]
-    per = M.episode_metrics(dens, lw, nl, dmax)  # (D, E)
+    per = {k: np.asarray(v) for k, v in M.episode_metrics(dens, road, dt, dmax).items()}  # (D, E)
     n_dens = len(sw.test_densities)
     density = {"densities": list(sw.test_densities)}
     for k in M.EPISODE_METRICS:
@@ -103,14 +106,16 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
             s: [M.summary(per[k][i])[s] for i in range(n_dens)] for s in ("mean", "min", "max")
         }
     per_density = [
-        M.lane_change_stats({k: v[i] for k, v in dens.items()}, dt, lw, nl) for i in range(n_dens)
+        M.lane_change_stats(jax.tree_util.tree_map(lambda x, i=i: x[i], dens), road, dt)
+        for i in range(n_dens)
     ]
     lct = [M.summary(x["times"]) for x in per_density]
     density["lane_change_time"] = {s: [x[s] for x in lct] for s in ("mean", "min", "max")}
-    lc_o = M.lane_change_stats(over, dt, lw, nl)
+    lc_o = M.lane_change_stats(over, road, dt)
     times = [t for x in (*per_density, lc_o) for t in x["times"]]
     shoots = [o for x in (*per_density, lc_o) for o in x["overshoots"]]
-    alive = over["alive"][0].astype(bool)
+    alive = over.alive[0].astype(bool)
+    over_m = M.episode_metrics(over, road, dt, dmax)
     return {
         "density": density,
         "lane_changes": {
@@ -120,14 +125,12 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
         },
         "option_activity": M.option_activity(dens),
         "speed_change_share": M.speed_change_during_lane_change(dens),
-        "test_collisions": int(
-            np.asarray(dens["collision"]).sum() + np.asarray(over["collision"]).sum()
-        ),
+        "test_collisions": int(np.asarray(dens.collision).sum() + np.asarray(over.collision).sum()),
         "overtaking": {
             "t": (np.flatnonzero(alive) * dt + dt).tolist(),
-            "d": over["d"][0][alive].tolist(),
-            "v": over["v"][0][alive].tolist(),
-            "metrics": {k: M.summary(v) for k, v in M.episode_metrics(over, lw, nl, dmax).items()},
+            "d": over.d[0][alive].tolist(),
+            "v": over.v[0][alive].tolist(),
+            "metrics": {k: M.summary(np.asarray(v)) for k, v in over_m.items()},
         },
     }
 
@@ -159,6 +162,7 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
         r = results[Unit("test", name).name]
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
+    data["train_density_max"] = float(sw.train.density_max)
     data["claims"] = claims(data)
     return data
 
@@ -181,6 +185,16 @@ def figures(out: Path, data: dict) -> dict:
             fig / "training_steps.png",
             "env_steps",
             "environment steps per seed",
+        ),
+    )
+    add(
+        "training_raw",
+        plots.training_curves(
+            {s: _curve_band(t, "env_steps", alpha=1.0) for s, t in tr.items()},
+            fig / "training_raw.png",
+            "env_steps",
+            "environment steps per seed",
+            "evaluation reward per step (raw means over E episodes)",
         ),
     )
     add(
@@ -307,16 +321,21 @@ def blocks(data: dict) -> list:
     """The report as blocks: ('h', level, text), ('p', text), ('table', head, rows) or
     ('img', file, alt); markdown and HTML are rendered from the same blocks."""
     tr, te = data["training"], data["tests"]
-    claim_rows = [[c["claim"], c["measured"], c["verdict"]] for c in data["claims"]]
+    claim_rows = [[c["claim"], c["measured"], c["verdict"], c["test"]] for c in data["claims"]]
     gifs = " ".join(f"![{p}]({x['gif']})" for p, x in te.items())
     b = [
         ("h", 1, f"optdrive reproduction ({data['budget']} budget)"),
         ("p", _intro(data)),
         ("h", 2, "Claims of the paper"),
-        ("table", ["claim", "measured", "verdict"], claim_rows),
+        ("table", ["claim", "measured", "verdict", "how it is judged"], claim_rows),
         ("h", 2, "Training"),
         ("table", TRAINING_HEAD, _training_rows(tr)),
         ("img", "figures/training_steps.png", "evaluation reward against environment steps"),
+        (
+            "img",
+            "figures/training_raw.png",
+            "the same without smoothing: mean over seeds, band from the lowest to the highest seed",
+        ),
         ("img", "figures/training_wall.png", "evaluation reward against wall-clock"),
         ("img", "figures/training_time.png", "training time per setup"),
         ("h", 2, "Overtaking benchmark"),

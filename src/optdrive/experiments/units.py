@@ -104,58 +104,52 @@ def _save_traces(path: Path, traces: dict) -> None:
     from optdrive.atomic import atomic_path
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    flat = {f"{part}/{k}": v for part, tr in traces.items() for k, v in tr.items()}
+    flat = {f"{part}/{k}": v for part, tr in traces.items() for k, v in tr.traces().items()}
     with atomic_path(path, ".npz") as tmp:
         np.savez(tmp, **flat)
 
 
 def load_traces(path: Path) -> dict:
-    """{'overtaking': {field: (E, T)}, 'density': {field: (D, E, T)}} of a test unit."""
+    """{'overtaking': Trajectory (E, T), 'density': Trajectory (D, E, T)} of a test unit."""
     import numpy as np
 
-    out: dict = {}
+    from optdrive.rollout import Trajectory
+
+    parts: dict = {}
     with np.load(path) as z:
         for k in z.files:
             part, field = k.split("/", 1)
-            out.setdefault(part, {})[field] = z[k]
-    return out
+            parts.setdefault(part, {})[field] = z[k]
+    return {part: Trajectory.from_traces(tr) for part, tr in parts.items()}
 
 
-def _run_tests(out: Path, sw: Sweep, name: str, mode: str, make_act, params) -> dict:
-    """Overtaking and density traces plus the overtaking GIF of one driver."""
+def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparams=None) -> dict:
+    """Overtaking and density traces plus the overtaking GIF of one driver:
+    he_of(sim config, env params) -> HierarchicalEnv, policy_of(he) -> its Policy."""
     import jax
 
     from optdrive.experiments import drive
     from optdrive.sim.config import SimConfig
-    from optdrive.viz.rollout import render_rollout, rollout_master
+    from optdrive.viz import render_rollout
 
     c = sw.train
     key = jax.random.PRNGKey(sw.test_seed)
     k_over, k_dens = jax.random.split(key)
-    over = drive.scenario_env(
-        SimConfig(n_vehicles=c.n_vehicles, road=c.road, scenario="overtaking"), params, mode
-    )
-    dens = drive.scenario_env(
-        drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params, mode
-    )
-    act = make_act(over)
+    over = he_of(SimConfig(n_vehicles=c.n_vehicles, road=c.road, scenario="overtaking"), params)
+    dens = he_of(drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params)
+    n, steps = sw.test_episodes, sw.overtaking_steps
     traces = {
-        "overtaking": drive.trace_scenario(
-            over, act, sw.overtaking_steps, sw.test_episodes, k_over
-        ),
+        "overtaking": drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams),
         "density": drive.trace_densities(
-            dens, make_act(dens), sw.test_densities, sw.test_steps, sw.test_episodes, k_dens
+            dens, policy_of(dens), sw.test_densities, sw.test_steps, n, k_dens, pparams
         ),
     }
     _save_traces(out / TEST_DIR / f"{name}.npz", traces)
-    # the GIF replays the plotted episode (the tracer's first) with its whole state
-    first = jax.random.split(k_over, sw.test_episodes)[0]
-    states, rewards, infos = rollout_master(
-        over, lambda k, hs, obs: act(k, hs, obs, params), sw.overtaking_steps, first, params
-    )
+    # the GIF replays the plotted episode (the first) with its whole state
+    first = drive.replay_first(over, policy_of(over), steps, n, k_over, pparams)
     gif = out / GIF_DIR / f"{name}.gif"
     gif.parent.mkdir(parents=True, exist_ok=True)
-    render_rollout(over.env, states, rewards, params, gif, every=sw.gif_every, infos=infos)
+    render_rollout(over.env, first, gif, every=sw.gif_every, params=params)
     return {
         "traces": str((out / TEST_DIR / f"{name}.npz").relative_to(out)),
         "gif": str(gif.relative_to(out)),
@@ -163,27 +157,29 @@ def _run_tests(out: Path, sw: Sweep, name: str, mode: str, make_act, params) -> 
 
 
 def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
-    import jax
     import numpy as np
 
     from optdrive.experiments import drive
-    from optdrive.train.policy import evaluate_policy, load_policy
+    from optdrive.train.policy import Run
 
     sel = select(out, sw, setup)
-    cfg, trainer, ls, _ = load_policy(run_dir(out, setup, sel["group"]), str(sel["episode"]))
+    run = Run.load(run_dir(out, setup, sel["group"]), str(sel["episode"]))
     local = sel["seed"] - sw.group_seeds(sel["group"]).start
-    ls1 = jax.tree_util.tree_map(lambda x: x[local : local + 1], ls)
-    params = trainer.env_params()
-    one = jax.tree_util.tree_map(lambda x: x[0], ls1)
+    params = run.env_params()
     files = _run_tests(
-        out, sw, setup, setup, lambda he: drive.learner_driver(he, trainer.learner, one), params
+        out,
+        sw,
+        setup,
+        lambda sim, p: drive.scenario_env(sim, p, setup),
+        lambda he: run.policy,
+        params,
+        run.seed_params(local),
     )
     # the selected policy against its own random master, on the training traffic
+    one = run.only(local)
     scores = {}
     for policy in ("greedy", "random"):
-        m = evaluate_policy(
-            cfg, trainer, ls1, episodes=sw.test_episodes, policy=policy, seed=sw.test_seed
-        )
+        m = one.evaluate(episodes=sw.test_episodes, policy=policy, seed=sw.test_seed)
         scores[policy] = float(np.mean(m["reward_mean"]))
     return {
         "selected": sel,
@@ -195,10 +191,14 @@ def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
 
 def _test_idm(out: Path, sw: Sweep) -> dict:
     from optdrive.experiments import drive
-    from optdrive.sim.config import EnvParams
+    from optdrive.rollout import IDMPolicy
 
-    c = sw.train
-    params = EnvParams(
-        density_min=c.density_min, density_max=c.density_max, max_steps=c.episode_steps
+    params = sw.train.env_params()  # the learned policies' training traffic
+    return _run_tests(
+        out,
+        sw,
+        IDM,
+        lambda sim, p: drive.scenario_env(sim, p, "continuous"),
+        lambda he: IDMPolicy(he.env),
+        params,
     )
-    return _run_tests(out, sw, IDM, "continuous", drive.idm_driver, params)

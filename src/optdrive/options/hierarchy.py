@@ -1,14 +1,10 @@
 """The four ways to drive as action interfaces over one simulator (paper, Fig. 4).
 
-Master actions per mode:
-  continuous: x (2,) float in [-1, 1]^2            -> (Delta-v, Delta-d) through sigma_pwl
-  options:    o () int in [0, 6)                    -> one option for both directions
-  combined:   a () int in [0, 16), a = 4 i_v + i_d  -> (O_v[i_v], O_d[i_d])
-  hybrid:     (x_v () float, i_d () int in [0, 4))  -> Delta-v through sigma_pwl, O_d[i_d]
-with O_v = (e, m, vd, vi) and O_d = (e, m, ll, lr). A new option is chosen only where the
-active one terminates; `action_mask` (in the state and info) says which choices are open.
-A choice outside the mask keeps the active option, or takes the emergency option where
-none is active, and sets info["option_overridden"].
+The master actions of each mode are defined in `optdrive.options.modes` (the registry). A
+new option is chosen only where the active one terminates; the state's `mask` (also in
+info["action_mask"]) says which choices are open. A choice outside the mask keeps the
+active option, or takes the emergency option where none is active, and sets
+info["option_overridden"].
 """
 
 from __future__ import annotations
@@ -20,43 +16,33 @@ from flax import struct
 
 from optdrive.options import core
 from optdrive.options.core import LATERAL, LONGITUDINAL, OptionParams, OptionStatus, status
+from optdrive.options.modes import MODES, combined_pair, get_mode
 from optdrive.options.policies import references
 from optdrive.sim.env import Env, select_tree
 from optdrive.sim.state import SimState
 
-MODES = ("continuous", "options", "combined", "hybrid")
 # NumPy, not jnp: importing this module must not start the JAX backend (the CLI sets the
 # host device count before that)
 _LONG = np.array(LONGITUDINAL, np.int32)
 _LAT = np.array(LATERAL, np.int32)
-# options each mode can choose: Safe is evaluated for these only
-_USED = {
-    "continuous": (),
-    "options": tuple(range(core.N_OPTIONS)),
-    "combined": tuple(range(core.N_OPTIONS)),
-    "hybrid": LATERAL,
-}
 
 
 @struct.dataclass
 class HierState:
-    """Simulator state plus the active options and the options' status in that state."""
+    """Simulator state plus the active options, the options' status in that state and the
+    master choices open in it."""
 
     sim: SimState
     active: jnp.ndarray  # (2,) int32 option ids (longitudinal or single, lateral); -1: none
     status: OptionStatus  # of sim (cached: computed once per step)
-
-
-def mask_size(mode: str) -> int:
-    return {"continuous": 1, "options": 6, "combined": 16, "hybrid": 4}[mode]
+    mask: jnp.ndarray  # (n_choices,) bool open master choices (see modes.MODES)
 
 
 class HierarchicalEnv:
     """`Env` driven through one of the four master-action interfaces. Pure methods."""
 
     def __init__(self, env: Env, mode: str = "continuous", oparams: OptionParams | None = None):
-        if mode not in MODES:
-            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+        self.spec = get_mode(mode)
         self.env, self.mode = env, mode
         self.oparams = oparams or OptionParams()
 
@@ -68,7 +54,7 @@ class HierarchicalEnv:
         """Status of the options this mode can choose (Safe of the others is not
         evaluated: they read unavailable; continuous mode uses none)."""
         return status(
-            self.env.road, params, self.oparams, sim, self.env.config.d_max, _USED[self.mode]
+            self.env.road, params, self.oparams, sim, self.env.config.d_max, self.spec.options
         )
 
     # ---- masks --------------------------------------------------------------------------
@@ -80,10 +66,14 @@ class HierarchicalEnv:
         return jnp.where(term, st.available[choices], hot), term
 
     def action_mask(self, hs: HierState) -> jnp.ndarray:
-        """Open master choices in `hs`: (6,), (16,), (4,) bool; (1,) True for continuous."""
-        st, (pv, pd) = hs.status, hs.active
+        """Open master choices in `hs` (n_choices,) bool: the state's cached `mask`."""
+        return hs.mask
+
+    def _mask(self, st: OptionStatus, active) -> jnp.ndarray:
+        """Open master choices (n_choices,) bool given the status and the active ids."""
+        pv, pd = active
         if self.mode == "options":
-            return self._direction_mask(st, pv, jnp.arange(6))[0]
+            return self._direction_mask(st, pv, jnp.arange(self.spec.n_choices))[0]
         if self.mode == "combined":
             mv = self._direction_mask(st, pv, _LONG)[0]
             md = self._direction_mask(st, pd, _LAT)[0]
@@ -96,8 +86,11 @@ class HierarchicalEnv:
     def reset(self, key, params=None):
         params = self.default_params if params is None else params
         obs, sim = self.env.reset(key, params)
-        hs = HierState(sim, -jnp.ones(2, jnp.int32), self._status(sim, params))
-        return obs, hs
+        return obs, self._hier_state(sim, -jnp.ones(2, jnp.int32), params)
+
+    def _hier_state(self, sim: SimState, active, params) -> HierState:
+        st = self._status(sim, params)
+        return HierState(sim, active, st, self._mask(st, active))
 
     def _choose(self, st, prev, choices, pick):
         """Chosen option id and whether the pick was overridden (one direction)."""
@@ -120,12 +113,14 @@ class HierarchicalEnv:
             x = jnp.asarray(action, jnp.float32)
             return x, hs.active, {"option_overridden": none}
         if self.mode == "options":
-            o, over, why = self._choose(st, pv, jnp.arange(6), jnp.asarray(action, jnp.int32))
+            pick = jnp.asarray(action, jnp.int32)
+            o, over, why = self._choose(st, pv, jnp.arange(self.spec.n_choices), pick)
             dv, dd, active, reasons = dvs[o], dds[o], jnp.stack([o, o]), jnp.stack([why, why])
         elif self.mode == "combined":
             a = jnp.asarray(action, jnp.int32)
-            ov, over_v, why_v = self._choose(st, pv, _LONG, a // 4)
-            od, over_d, why_d = self._choose(st, pd, _LAT, a % 4)
+            i_v, i_d = combined_pair(a)
+            ov, over_v, why_v = self._choose(st, pv, _LONG, i_v)
+            od, over_d, why_d = self._choose(st, pd, _LAT, i_d)
             dv, dd, over = dvs[ov], dds[od], over_v | over_d
             active, reasons = jnp.stack([ov, od]), jnp.stack([why_v, why_d])
         else:  # hybrid
@@ -146,8 +141,8 @@ class HierarchicalEnv:
         params = self.default_params if params is None else params
         x, active, hinfo = self.low_level(hs, action, params)
         obs, sim, r, term, trunc, info = self.env.step_env(key, hs.sim, x, params)
-        new = HierState(sim, active, self._status(sim, params))
-        info = {**info, **hinfo, "active_options": active, "action_mask": self.action_mask(new)}
+        new = self._hier_state(sim, active, params)
+        info = {**info, **hinfo, "active_options": active, "action_mask": new.mask}
         return obs, new, r, term, trunc, info
 
     def step(self, key, hs: HierState, action, params=None):
@@ -160,18 +155,10 @@ class HierarchicalEnv:
         info = {
             **info,
             "final_obs": obs,
-            "action_mask": jnp.where(done, self.action_mask(hs_r), info["action_mask"]),
+            "action_mask": jnp.where(done, hs_r.mask, info["action_mask"]),
         }
         new = select_tree(done, hs_r, new)
         return jnp.where(done, obs_r, obs), new, r, term, trunc, info
 
 
-def random_master(mode: str, key, mask):
-    """A uniformly random master: continuous parts in [-1, 1], discrete over open choices."""
-    if mode == "continuous":
-        return jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0)
-    k1, k2 = jax.random.split(key)
-    pick = jax.random.categorical(k1, jnp.where(mask, 0.0, -jnp.inf))
-    if mode == "hybrid":
-        return (jax.random.uniform(k2, (), minval=-1.0, maxval=1.0), pick)
-    return pick
+__all__ = ["MODES", "HierState", "HierarchicalEnv"]

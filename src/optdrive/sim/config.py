@@ -2,7 +2,7 @@
 
 `SimConfig` is frozen and hashable: it is a static argument of every jitted function.
 `EnvParams` is a pytree of scalars: it may be traced, vmapped (e.g. over densities) and
-replaced with `params.replace(field=value)`. Defaults follow DESIGN.md §2 and §3.
+replaced with `params.replace(field=value)`. The tiers: docs/design.md §2.
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ JAM_SPACING = 10.0
 
 @struct.dataclass
 class EnvParams:
-    """Traced environment parameters (SI units). Defaults: DESIGN.md §2-§3."""
+    """Traced environment parameters (SI units); see docs/design.md §2 and §4-§5."""
 
     # road and episode
     speed_limit: float = 30.0
@@ -277,6 +277,7 @@ TRAFFIC_MIXES = {
         "rule_fast_lo": 1.0,
         "rule_fast_hi": 4.0,
     },
+    "varied": {"rule_slow_lo": -10.0, "rule_slow_hi": -5.0},
     "spread": {
         "rule_frac_min": 0.5,
         "rule_frac_max": 1.0,
@@ -290,8 +291,11 @@ TRAFFIC_MIXES = {
 
 mixed: the defaults (30-70 % rule-based drivers of the three speed types, the rest IDM /
 MOBIL at the limit); idm: IDM / MOBIL only; rule: rule-based only; fast: rule-based only,
-every one wanting 1-4 m/s above the limit (frequent overtaking); spread: 50-100 %
-rule-based, slow ones 10-18 m/s below the limit and fast ones 3-8 m/s above it."""
+every one wanting 1-4 m/s above the limit (frequent overtaking); varied: the defaults
+with the slow drivers 5-10 m/s below the limit (lorries and cautious drivers: slower than
+the ~4.2 m/s below the limit at which, under the default reward weights, following costs
+more per step than driving in the middle lane); spread: 50-100 % rule-based, slow ones
+10-18 m/s below the limit and fast ones 3-8 m/s above it."""
 
 
 def traffic_mix(params: EnvParams, name: str) -> EnvParams:
@@ -304,3 +308,10 @@ def traffic_mix(params: EnvParams, name: str) -> EnvParams:
 def max_vehicles_for_density(config: SimConfig, density: float) -> int:
     """Array size needed for `density` (vehicles / km / lane), the ego included."""
     return 1 + int(math.floor(density * config.n_lanes * config.road_length / 1000.0 + 0.5))
+
+
+def sized_for(config: SimConfig, densities) -> SimConfig:
+    """`config` with arrays large enough for the densest of `densities` (vehicles / km /
+    lane): its own n_vehicles where that is larger already."""
+    need = max(max_vehicles_for_density(config, float(x)) for x in densities)
+    return dataclasses.replace(config, n_vehicles=max(config.n_vehicles, need))

@@ -1,4 +1,4 @@
-"""Hard safety: state-dependent action bounds from the braking criterion (DESIGN.md §3).
+"""Hard safety: state-dependent action bounds from the braking criterion (docs/design.md §5).
 
 Braking criterion between follower F and leader L with bumper gap dx (m):
     min(dx, dx + v_L^2 / 2b - v_F^2 / 2b) >= dx_SAFE.

@@ -1,6 +1,6 @@
 """Kinematic bicycle model in the road frame (RK4) and the two motion controllers.
 
-Road-frame kinematic bicycle model (DESIGN.md §2), per vehicle:
+Road-frame kinematic bicycle model (docs/design.md §4), per vehicle:
     s' = v cos(gamma + beta) / (1 - kappa d'),   d' = d - W/2
     d_dot = v sin(gamma + beta)
     gamma' = v sin(beta) / l_r - kappa s'

@@ -2,5 +2,6 @@
 
 from optdrive.train.config import TrainConfig
 from optdrive.train.loop import Trainer, TrainState, make_train
+from optdrive.train.policy import Run
 
-__all__ = ["TrainConfig", "TrainState", "Trainer", "make_train"]
+__all__ = ["Run", "TrainConfig", "TrainState", "Trainer", "make_train"]

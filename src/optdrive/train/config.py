@@ -12,9 +12,9 @@ import json
 from dataclasses import dataclass, field
 from typing import Literal
 
-from optdrive.agents.base import SETUPS
 from optdrive.agents.config import AgentConfig
-from optdrive.sim.config import SimConfig
+from optdrive.agents.registry import SETUPS
+from optdrive.sim.config import TRAFFIC_MIXES, EnvParams, SimConfig, traffic_mix
 
 Setup = Literal["continuous", "options", "combined", "hybrid"]
 
@@ -58,6 +58,9 @@ class TrainConfig:
     """Lowest traffic density drawn at reset (vehicles / km / lane)."""
     density_max: float = 8.0
     """Highest traffic density drawn at reset (vehicles / km / lane)."""
+    traffic: str = "mixed"
+    """Traffic mix of the training (and evaluation) traffic: one of
+    optdrive.sim.config.TRAFFIC_MIXES (mixed: the simulator's defaults)."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Learner hyperparameters."""
 
@@ -86,6 +89,8 @@ class TrainConfig:
                 f"density_min={self.density_min}, density_max={self.density_max}: "
                 "need 0 <= density_min <= density_max"
             )
+        if self.traffic not in TRAFFIC_MIXES:
+            raise ValueError(f"traffic={self.traffic!r}: must be one of {sorted(TRAFFIC_MIXES)}")
         self.sim_config()  # road, n_vehicles: SimConfig checks them
 
     @property
@@ -94,6 +99,15 @@ class TrainConfig:
 
     def sim_config(self) -> SimConfig:
         return SimConfig(n_vehicles=self.n_vehicles, road=self.road)
+
+    def env_params(self) -> EnvParams:
+        """The EnvParams of training and evaluation: densities, episode length, traffic."""
+        params = EnvParams(
+            density_min=self.density_min,
+            density_max=self.density_max,
+            max_steps=self.episode_steps,
+        )
+        return traffic_mix(params, self.traffic)
 
     def replace(self, **kw) -> TrainConfig:
         return dataclasses.replace(self, **kw)

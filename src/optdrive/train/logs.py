@@ -20,6 +20,7 @@ EPISODE_FIELDS = (
 EVAL_FIELDS = (
     "episode", "seed", "env_steps", "train_wall_s", "return", "return_min", "return_max",
     "reward_mean", "collisions", "steps", "speed_mean", "right_lane_share", "centre_offset",
+    "lane_changes",
 )  # fmt: skip
 
 

@@ -28,17 +28,17 @@ import numpy as np
 from flax import struct
 
 from optdrive.agents import replay
-from optdrive.agents.base import LearnerState, make_learner
+from optdrive.agents.base import LearnerState
 from optdrive.agents.codec import Codec
 from optdrive.agents.config import exploration
-from optdrive.options.core import LATERAL, LL, LR
+from optdrive.agents.registry import make_learner
+from optdrive.options.core import LL, LR
 from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.rollout.metrics import lane_change_steps
 from optdrive.sim.config import EnvParams
 from optdrive.sim.env import Env, select_tree
 from optdrive.train.config import TrainConfig
 from optdrive.train.evaluate import make_evaluator
-
-_LAT = np.array(LATERAL, np.int32)
 
 
 @struct.dataclass
@@ -92,10 +92,7 @@ class Trainer:
         self.evaluate = jax.jit(self._evaluate, static_argnames="policy")
 
     def env_params(self) -> EnvParams:
-        c = self.config
-        return EnvParams(
-            density_min=c.density_min, density_max=c.density_max, max_steps=c.episode_steps
-        )
+        return self.config.env_params()
 
     # -- state ----------------------------------------------------------------------------
     def _init(self, key) -> TrainState:
@@ -143,7 +140,6 @@ class Trainer:
                 lambda: learner.act_from_noise(ls, obs, mask, u, eps, sigma),
             )
             obs2, hs2, r, term, _, info = he.step_env(key, hs, learner.master(*a), params)
-            avail = hs.status.available[_LAT]  # O_av_d(s) of the hybrid actor loss
             trans = {
                 "obs": obs,
                 "a_cont": a[0],
@@ -152,30 +148,25 @@ class Trainer:
                 "next_obs": obs2,
                 "terminated": term,
                 "next_mask": info["action_mask"],
-                "avail": avail
-                if learner.setup == "hybrid"
-                else jnp.zeros_like(info["action_mask"]),
+                "avail": learner.lateral_available(hs),
             }
-            # lane changes: started (a lane-change option newly active with its target in
+            # lane changes started (a lane-change option newly active with its target in
             # another lane, not the brief re-centring ones), by an exploring or a greedy
-            # choice (the epsilon coin; the warm-up explores), and completed (the ego's
-            # centre crosses into the next lane while a lane-change option drives; a
-            # crossing may count twice where tracking wavers on a lane marking)
+            # choice (the epsilon coin; the warm-up explores); completed ones are counted
+            # after the scan from d, by the one definition (rollout.metrics)
             lat_prev, lat = hs.active[1], info["active_options"][1]
             is_lc = (lat == LL) | (lat == LR)
             renewed = (lat_prev < 0) | hs.status.terminates[jnp.maximum(lat_prev, 0)]
             far = jnp.abs(hs.status.d_t[lat] - hs.sim.d[0]) > 0.5 * he.env.road.lane_width
             started = is_lc & renewed & far
             explored = (g < warmup) | (learner.split_noise(u)[2] < eps)
-            road = he.env.road
-            crossed = road.lane_of(hs2.sim.d[0]) != road.lane_of(hs.sim.d[0])
             stats = {
                 "reward": r,
                 "collision": term,
                 "speed": hs2.sim.v[0],
+                "d": hs2.sim.d[0],
                 "lc_started_explore": started & explored,
                 "lc_started_greedy": started & ~explored,
-                "lc_completed": is_lc & crossed,
             }
             return obs2, hs2, trans, stats
 
@@ -206,12 +197,18 @@ class Trainer:
         n_upd = jnp.clip(ts.env_steps + T - jnp.maximum(ts.env_steps, warmup), 0, T)
         ls, sums, counts = self._updates(ls, buffers, k_upd, ts.grad_steps, n_upd)
         losses = {k: sums[k] / jnp.where(counts[k] > 0, counts[k], jnp.nan) for k in METRIC_KEYS}
+        # a seed whose ego collided was reset in place: its next step begins an episode
+        d, coll = stats["d"].T, stats["collision"].T  # (R, T)
+        first = jnp.concatenate([jnp.ones_like(coll[:, :1]), coll[:, :-1]], axis=1)
+        lc = lane_change_steps(d, jnp.ones_like(coll), first, he.env.road, he.env.config.dt)
         metrics = {
             "return": jnp.sum(stats["reward"], 0),
             "reward_mean": jnp.mean(stats["reward"], 0),
             "collisions": jnp.sum(stats["collision"], 0, dtype=jnp.int32),
             "speed_mean": jnp.mean(stats["speed"], 0),
-            **{k: jnp.sum(stats[k], 0, dtype=jnp.int32) for k in LANE_CHANGE_KEYS},
+            "lc_started_explore": jnp.sum(stats["lc_started_explore"], 0, dtype=jnp.int32),
+            "lc_started_greedy": jnp.sum(stats["lc_started_greedy"], 0, dtype=jnp.int32),
+            "lc_completed": jnp.sum(lc["completed"], 1, dtype=jnp.int32),
             **losses,
         }
         new = TrainState(

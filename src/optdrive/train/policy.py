@@ -6,15 +6,18 @@ with the highest average evaluation reward is the run's policy.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
 import numpy as np
 
 from optdrive.agents.base import LearnerState
+from optdrive.agents.policy import GreedyPolicy
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.sim.config import SimConfig
+from optdrive.sim.config import EnvParams, SimConfig, sized_for
 from optdrive.sim.env import Env
 from optdrive.train import checkpoint
 from optdrive.train.config import TrainConfig
@@ -50,47 +53,94 @@ def _params_file(out: Path, which: str) -> tuple[Path, int | None]:
     raise ValueError(f"which={which!r}: 'final', 'best' or an evaluated episode number")
 
 
-def load_policy(out: Path, which: str = "final"):
-    """(config, trainer, learner states with a leading seed axis, seed indices) of a run."""
-    out = Path(out)
-    cfg = load_run_config(out)
-    trainer = Trainer(cfg)
-    path, seed = _params_file(out, which)
-    if not path.exists():
-        raise ValueError(f"{path}: missing (is the run finished / was that episode evaluated?)")
-    key = jax.random.PRNGKey(cfg.seed)
-    template = trainer.state_shape(key).seeds.learner
-    params, _ = checkpoint.load(path, {"critic": template.critic, "actor": template.actor})
-    ls = LearnerState(params["critic"], params["critic"], {}, params["actor"], params["actor"], {})
-    seeds = list(range(cfg.seeds))
-    if seed is not None:
-        ls = jax.tree_util.tree_map(lambda x: x[seed : seed + 1], ls)
-        seeds = [seed]
-    return cfg, trainer, ls, seeds
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A trained run loaded for rollouts.
+
+        run = Run.load("runs/hybrid", which="best")
+        he, params = run.env("overtaking"), run.seed_params()
+        traj = rollout(he, run.policy, key, 300, policy_params=params)
+
+    params: the learner states of the loaded seeds (leaves with a leading axis S, in the
+    order of `seeds`); policy: the learner's greedy master (its params: one seed's).
+    """
+
+    path: Path
+    config: TrainConfig
+    trainer: Trainer
+    params: LearnerState
+    seeds: list[int]
+
+    @classmethod
+    def load(cls, path, which: str = "final") -> Run:
+        """The run in `path`: 'final' (every seed's final parameters), 'best' (the seed
+        and evaluation the paper's selection rule picks) or an evaluated episode number."""
+        path = Path(path)
+        cfg = load_run_config(path)
+        trainer = Trainer(cfg)
+        file, seed = _params_file(path, which)
+        if not file.exists():
+            raise ValueError(f"{file}: missing (is the run finished / was that episode evaluated?)")
+        template = trainer.state_shape(jax.random.PRNGKey(cfg.seed)).seeds.learner
+        p, _ = checkpoint.load(file, {"critic": template.critic, "actor": template.actor})
+        ls = LearnerState(p["critic"], p["critic"], {}, p["actor"], p["actor"], {})
+        seeds = list(range(cfg.seeds))
+        if seed is not None:
+            ls = jax.tree_util.tree_map(lambda x: x[seed : seed + 1], ls)
+            seeds = [seed]
+        return cls(path, cfg, trainer, ls, seeds)
+
+    @property
+    def learner(self):
+        return self.trainer.learner
+
+    @property
+    def policy(self) -> GreedyPolicy:
+        return GreedyPolicy(self.trainer.learner)
+
+    def seed_params(self, i: int = 0) -> LearnerState:
+        """The parameters of the i-th loaded seed (leaves without the seed axis)."""
+        if not 0 <= i < len(self.seeds):
+            raise ValueError(f"i={i}: this run has {len(self.seeds)} loaded seed(s)")
+        return jax.tree_util.tree_map(lambda x: x[i], self.params)
+
+    def only(self, i: int) -> Run:
+        """This run with the i-th loaded seed only."""
+        self.seed_params(i)  # checks i
+        params = jax.tree_util.tree_map(lambda x: x[i : i + 1], self.params)
+        return dataclasses.replace(self, params=params, seeds=[self.seeds[i]])
+
+    def env_params(self, density: float | None = None) -> EnvParams:
+        """The training EnvParams, at a fixed `density` (vehicles / km / lane) if given."""
+        params = self.trainer.env_params()
+        if density is not None:
+            params = params.replace(density_min=density, density_max=density)
+        return params
+
+    def env(self, scenario: str = "random", density: float | None = None) -> HierarchicalEnv:
+        """The run's road and mode on `scenario`, its arrays sized for `density` (the
+        training vehicle count where that is more)."""
+        sim = SimConfig(n_vehicles=self.config.n_vehicles, road=self.config.road)
+        if density is not None:
+            sim = sized_for(sim, [density])
+        sim = dataclasses.replace(sim, scenario=scenario)
+        return HierarchicalEnv(Env(sim, self.env_params(density)), self.config.setup)
+
+    def evaluate(
+        self,
+        scenario: str = "random",
+        density: float | None = None,
+        episodes: int = 10,
+        steps: int | None = None,
+        policy: str = "greedy",
+        seed: int = 0,
+    ) -> dict:
+        """Metrics (S, E) of E episodes per loaded seed (the same episodes for all)."""
+        he = self.env(scenario, density)
+        ev = make_evaluator(he, self.learner, steps or self.config.eval_len, episodes)
+        params = he.default_params
+        fn = jax.jit(jax.vmap(lambda s, k: ev(s, k, policy, params), (0, None)))
+        return jax.tree_util.tree_map(np.asarray, fn(self.params, jax.random.PRNGKey(seed)))
 
 
-def evaluate_policy(
-    cfg: TrainConfig,
-    trainer: Trainer,
-    ls,
-    scenario: str = "random",
-    density: float | None = None,
-    episodes: int = 10,
-    steps: int | None = None,
-    policy: str = "greedy",
-    seed: int = 0,
-):
-    """Metrics (S, E) of E episodes per loaded seed on `scenario` at a fixed density."""
-    sim = SimConfig(n_vehicles=cfg.n_vehicles, road=cfg.road, scenario=scenario)
-    params = trainer.env_params()
-    if density is not None:
-        params = params.replace(density_min=density, density_max=density)
-    he = HierarchicalEnv(Env(sim, params), cfg.setup)
-    steps = steps or cfg.eval_len
-    ev = make_evaluator(he, trainer.learner, steps, episodes)
-    fn = jax.jit(jax.vmap(lambda s, k: ev(s, k, policy), (0, None)))
-    m = fn(ls, jax.random.PRNGKey(seed))
-    return jax.tree_util.tree_map(np.asarray, m)
-
-
-__all__ = ["evaluate_policy", "load_policy", "select_best"]
+__all__ = ["Run", "select_best"]

@@ -52,14 +52,21 @@ def _band(ax, x, series: dict, label: str):
         ax.fill_between(x, series["min"], series["max"], color=color, alpha=0.2, lw=0)
 
 
-def training_curves(curves: dict, path, x_key: str, xlabel: str) -> dict:
-    """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}} (EMA-smoothed)."""
+def training_curves(
+    curves: dict,
+    path,
+    x_key: str,
+    xlabel: str,
+    ylabel: str = "evaluation reward per step (EMA 0.1)",
+) -> dict:
+    """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}}: the mean over
+    seeds and the band of the seeds' min to max."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for setup, c in curves.items():
         _band(ax, c[x_key], c, setup)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("evaluation reward per step (EMA 0.1)")
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend()
     drawn = {"reward": _lines(ax)}

@@ -1,0 +1,38 @@
+"""A learner's greedy master policy as a rollout `Policy` (see optdrive.rollout.policy)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from optdrive.agents.base import Learner
+
+
+@dataclass(frozen=True, eq=False)
+class GreedyPolicy:
+    """act(key, state, obs, params = LearnerState, env_params): the learner's greedy choice
+    among state.mask (eps = sigma = 0). The learner state is the policy's params, so one
+    policy rolls out many seeds under a vmap."""
+
+    learner: Learner
+
+    @property
+    def mode(self) -> str:
+        return self.learner.setup
+
+    def act(self, key, state, obs, params, env_params):
+        return self.learner.master(*self.learner.greedy(params, obs, state.mask))
+
+
+@dataclass(frozen=True, eq=False)
+class LearnerRandomPolicy:
+    """The learner's uniformly random master (its warm-up behaviour), for the claim that a
+    learned policy beats its random master."""
+
+    learner: Learner
+
+    @property
+    def mode(self) -> str:
+        return self.learner.setup
+
+    def act(self, key, state, obs, params, env_params):
+        return self.learner.master(*self.learner.random_action(key, state.mask))

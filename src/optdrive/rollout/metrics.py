@@ -1,0 +1,210 @@
+"""The one metrics set: what evaluation, the tests across densities, the report, the CLI,
+rendering and the benchmarks say about a `Trajectory`.
+
+Per episode (counted steps only, `alive`), `episode_metrics` (jnp: inside jit or on NumPy
+traces), each (...,):
+  steps, return, reward_mean (per step), collisions (ego, 0 / 1 per episode),
+  speed_mean (m/s), distance (m), following_distance (mean bumper gap to the leader over
+  the steps that have one within d_max, m; NaN if none), right_lane_share (share of steps
+  in lane 0), centre_offset (mean |d - lane centre|, m), lane_changes (completed),
+  bound_violations, other_collisions.
+
+Lane changes, one definition everywhere (`lane_change_steps`): a lane change starts when
+the ego leaves the band |d - c| < BAND around the centre c of its lane and completes when
+it is centred (|d - c'| < CENTRED, the options' tolerance eps_d) in another lane; coming
+back centred to the same lane abandons it. Its time runs from the last step the ego was
+centred in the old lane to the first step it is centred in the new one, however long it
+stalls on the way. Its overshoot is how far the ego goes past the new centre from the
+start until OVERSHOOT_WINDOW after the arrival (or the start of the next change).
+
+Option activity (NumPy): the share of counted steps each option is active (in either
+slot); the speed-change share: among steps with a lane-change option active, those with a
+velocity-change option active too (the combined setup's concurrent manoeuvres).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from optdrive.options.core import LL, LR, OPTION_NAMES, VD, VI
+
+BAND = 0.25
+"""Leaving this distance (m) from the lane centre starts a lane change."""
+CENTRED = 0.05
+"""Within this distance (m) of a lane centre the ego is centred (start and end times)."""
+OVERSHOOT_WINDOW = 3.0
+"""Seconds after a lane change's arrival in which its overshoot is measured."""
+
+EPISODE_METRICS = (
+    "steps",
+    "return",
+    "reward_mean",
+    "collisions",
+    "speed_mean",
+    "distance",
+    "following_distance",
+    "right_lane_share",
+    "centre_offset",
+    "lane_changes",
+    "bound_violations",
+    "other_collisions",
+)
+
+
+def _shift(x, fill):
+    """x (..., T) moved one step later along the last axis: out[t] = x[t - 1], fill at 0."""
+    pad = jnp.full(x.shape[:-1] + (1,), fill, x.dtype)
+    return jnp.concatenate([pad, x[..., :-1]], axis=-1)
+
+
+def lane_change_steps(d, alive, first, road, dt: float) -> dict:
+    """Lane changes step by step (see the module docstring), each (..., T):
+    started, completed (bool), time (s at the completing step, else 0), origin (the lane
+    index left, at the completing step).
+
+    d (..., T) ego lateral offset (m); alive, first (..., T) bool (Trajectory fields): the
+    tracking restarts where an episode begins."""
+    d = jnp.asarray(d)
+    alive, first = jnp.asarray(alive, bool), jnp.asarray(first, bool)
+    t = jnp.arange(d.shape[-1], dtype=jnp.int32)
+    lane = road.lane_of(d)
+    off = jnp.abs(d - road.lane_center(lane))
+    centred = alive & (off < CENTRED)
+    anchor = centred | first  # where the tracker knows the ego's lane
+    last_anchor = jax.lax.cummax(jnp.where(anchor, t, -1), axis=d.ndim - 1)
+    prev_anchor = _shift(last_anchor, -1)
+    origin = jnp.take_along_axis(lane, jnp.maximum(prev_anchor, 0), axis=-1)
+    completed = centred & ~first & (prev_anchor >= 0) & (lane != origin)
+    out = alive & (off >= BAND)
+    prev_out = _shift(jax.lax.cummax(jnp.where(out, t, -1), axis=d.ndim - 1), -1)
+    return {
+        "started": out & (prev_out < last_anchor),
+        "completed": completed,
+        "time": jnp.where(completed, (t - prev_anchor) * dt, 0.0),
+        "origin": origin,
+    }
+
+
+def episode_metrics(tr, road, dt: float, d_max: float) -> dict:
+    """Metrics (...,) of a Trajectory with leaves (..., T): one value per episode."""
+    w = jnp.asarray(tr.alive, bool)
+    wf = w.astype(jnp.float32)
+    n = jnp.maximum(jnp.sum(wf, -1), 1.0)
+
+    def mean(x):
+        return jnp.sum(wf * x, -1) / n
+
+    d = jnp.asarray(tr.d)
+    lane = road.lane_of(d)
+    ret = jnp.sum(wf * tr.reward, -1)
+    lead = w & (jnp.asarray(tr.gap) < d_max - 1e-3)
+    n_lead = jnp.sum(lead, -1)
+    follow = jnp.sum(jnp.where(lead, tr.gap, 0.0), -1) / jnp.maximum(n_lead, 1)
+    lc = lane_change_steps(d, w, tr.first, road, dt)
+    return {
+        "steps": jnp.sum(w, -1, dtype=jnp.int32),
+        "return": ret,
+        "reward_mean": ret / n,
+        "collisions": jnp.sum(tr.collision & w, -1, dtype=jnp.int32),
+        "speed_mean": mean(tr.v),
+        "distance": jnp.sum(wf * tr.v, -1) * dt,
+        "following_distance": jnp.where(n_lead > 0, follow, jnp.nan),
+        "right_lane_share": mean(lane == 0),
+        "centre_offset": mean(jnp.abs(d - road.lane_center(lane))),
+        "lane_changes": jnp.sum(lc["completed"], -1, dtype=jnp.int32),
+        "bound_violations": jnp.sum(tr.violation & w, -1, dtype=jnp.int32),
+        "other_collisions": jnp.sum(jnp.where(w, tr.other_collisions, 0), -1, dtype=jnp.int32),
+    }
+
+
+def lane_change_events(tr, road, dt: float) -> list[dict]:
+    """Every completed lane change of a Trajectory (leaves (..., T)), in NumPy: dicts of
+    time (s), overshoot (m) and direction (+1 left, -1 right)."""
+    d = np.asarray(tr.d, np.float64)
+    d = d.reshape(-1, d.shape[-1])
+    alive, first = np.reshape(tr.alive, d.shape), np.reshape(tr.first, d.shape)
+    lc = jax.tree_util.tree_map(np.asarray, lane_change_steps(d, alive, first, road, dt))
+    window = int(round(OVERSHOOT_WINDOW / dt))
+    events = []
+    for i in range(d.shape[0]):
+        ends = np.flatnonzero(lc["completed"][i])
+        steps = np.rint(lc["time"][i, ends] / dt).astype(int)
+        starts = ends - steps + 1  # the first step off the old lane's centre
+        for j, k in enumerate(ends):
+            target = int(road.lane_of(d[i, k]))
+            direction = 1.0 if target > int(lc["origin"][i, k]) else -1.0
+            # past the new centre until the window closes or the next change begins (an
+            # excursion that comes back to the same centre is this change's overshoot)
+            end = min(k + 1 + window, int(starts[j + 1]) if j + 1 < len(ends) else d.shape[1])
+            past = direction * (d[i, starts[j] : end] - float(road.lane_center(target)))
+            events.append(
+                {
+                    "time": float(lc["time"][i, k]),
+                    "overshoot": float(max(past.max(), 0.0)),
+                    "direction": direction,
+                }
+            )
+    return events
+
+
+def lane_change_stats(tr, road, dt: float) -> dict:
+    """Completed lane changes of a Trajectory: count and lists of times and overshoots."""
+    events = lane_change_events(tr, road, dt)
+    return {
+        "count": len(events),
+        "times": [e["time"] for e in events],
+        "overshoots": [e["overshoot"] for e in events],
+    }
+
+
+def option_activity(tr) -> dict:
+    """Share of counted steps each option is active (in either slot); {} without options."""
+    w = np.asarray(tr.alive, bool)
+    lon, lat = np.asarray(tr.lon), np.asarray(tr.lat)
+    if not ((lon >= 0) | (lat >= 0))[w].any():
+        return {}
+    n = max(int(w.sum()), 1)
+    return {
+        name: float((((lon == o) | (lat == o)) & w).sum() / n)
+        for o, name in enumerate(OPTION_NAMES)
+    }
+
+
+def speed_change_during_lane_change(tr) -> float:
+    """Share of lane-change-option steps with a velocity-change option active too (NaN: none)."""
+    w = np.asarray(tr.alive, bool)
+    lon, lat = np.asarray(tr.lon), np.asarray(tr.lat)
+    changing = w & ((lat == LL) | (lat == LR))
+    if not changing.any():
+        return float("nan")
+    return float((changing & ((lon == VD) | (lon == VI))).sum() / changing.sum())
+
+
+def summary(values) -> dict:
+    """mean / min / max / std / n of a list or array, ignoring NaN; NaNs if empty."""
+    x = np.asarray(values, np.float64).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        nan = float("nan")
+        return {"mean": nan, "min": nan, "max": nan, "std": nan, "n": 0}
+    return {
+        "mean": float(x.mean()),
+        "min": float(x.min()),
+        "max": float(x.max()),
+        "std": float(x.std()),
+        "n": int(x.size),
+    }
+
+
+def ema(x, alpha: float = 0.1) -> np.ndarray:
+    """Exponential moving average along the last axis: y_t = alpha x_t + (1 - alpha) y_{t-1}."""
+    x = np.asarray(x, np.float64)
+    y = np.empty_like(x)
+    if x.shape[-1] == 0:
+        return y
+    y[..., 0] = x[..., 0]
+    for t in range(1, x.shape[-1]):
+        y[..., t] = alpha * x[..., t] + (1 - alpha) * y[..., t - 1]
+    return y
