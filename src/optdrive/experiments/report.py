@@ -322,7 +322,17 @@ def blocks(data: dict) -> list:
     ('img', file, alt); markdown and HTML are rendered from the same blocks."""
     tr, te = data["training"], data["tests"]
     claim_rows = [[c["claim"], c["measured"], c["verdict"], c["test"]] for c in data["claims"]]
-    gifs = " ".join(f"![{p}]({x['gif']})" for p, x in te.items())
+
+    def caption(p):
+        if p not in tr:
+            return "IDM/MOBIL reference ego on the overtaking benchmark"
+        sel = tr[p]["selected"]
+        return (
+            f"{p}: the selected policy (seed {sel['seed']}, evaluation after episode "
+            f"{sel['episode']}) on the overtaking benchmark, real time"
+        )
+
+    gifs = [("img", x["gif"], caption(p)) for p, x in te.items()]
     b = [
         ("h", 1, f"optdrive reproduction ({data['budget']} budget)"),
         ("p", _intro(data)),
@@ -340,9 +350,14 @@ def blocks(data: dict) -> list:
         ("img", "figures/training_time.png", "training time per setup"),
         ("h", 2, "Overtaking benchmark"),
         ("img", "figures/overtaking.png", "lateral position and speed while overtaking"),
-        ("p", gifs),
+        *gifs,
         ("h", 2, "Tests across traffic densities"),
-        ("img", "figures/density.png", "test metrics against density"),
+        (
+            "img",
+            "figures/density.png",
+            "test metrics against density: lines are the means over the test episodes, "
+            "bands span the lowest to the highest episode",
+        ),
         ("table", TEST_HEAD, _test_rows(te)),
     ]
     if "option_activity" in data["figures"]:

@@ -31,8 +31,8 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> Path:
-    fig.tight_layout()
+def _save(fig, path, rect=(0, 0, 1, 1)) -> Path:
+    fig.tight_layout(rect=rect)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, ".png") as tmp:
@@ -110,8 +110,17 @@ def against_density(data: dict, metrics: dict, path) -> dict:
         drawn[metric] = _lines(ax)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    axes[0, 0].legend(fontsize=8)
-    _save(fig, path)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        ncol=len(labels),
+        fontsize=9,
+        title="line: mean over the test episodes; band: lowest to highest episode",
+        title_fontsize=9,
+    )
+    _save(fig, path, rect=(0, 0, 1, 0.93))
     return drawn
 
 
