@@ -3,6 +3,8 @@
 One environment, NumPy in and out, for code written against the Gymnasium API. The
 simulator underneath is the functional `optdrive.sim.Env`; its `reset` and `step_env` are
 jitted once per SimConfig and shared by every HighwayEnv of that config (module cache).
+The batched `optdrive.gym_vector.HighwayVectorEnv` (`gymnasium.make_vec`) is built from
+the same pure pieces (`pieces`).
 
     env = gymnasium.make("optdrive/Highway-v0", scenario="overtaking", render_mode="rgb_array")
     obs, info = env.reset(seed=0)
@@ -10,12 +12,18 @@ jitted once per SimConfig and shared by every HighwayEnv of that config (module 
 
 The action is the ego's normalised low-level action x in [-1, 1]^2 (Delta-v, Delta-d),
 mapped onto the state-dependent safety bounds (0 = keep speed and offset).
+
+Action validation (both Gymnasium envs): an action outside the action space raises
+ValueError naming the offending value: a wrong shape or type, a non-finite number, a
+continuous part outside [-1, 1], a discrete choice outside [0, n). The functional API
+(`Env.step`) never raises inside jit: it maps a non-finite action to the emergency action
+for safety and flags it in info["invalid_action"] (and clamps through sigma_pwl).
 """
 
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import jax
@@ -27,7 +35,7 @@ from optdrive.options.hierarchy import MODES
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
-__all__ = ["HighwayEnv", "MODES"]
+__all__ = ["HighwayEnv", "MODES", "check_action", "pieces"]
 
 ACTION_SPACES = {
     "continuous": lambda: spaces.Box(-1.0, 1.0, (2,), np.float32),
@@ -35,26 +43,61 @@ ACTION_SPACES = {
     "combined": lambda: spaces.Discrete(16),
     "hybrid": lambda: spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
 }
+_N_CHOICES = {"options": 6, "combined": 16}
 
-_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Any]] = {}
-_COMPILED_LOCK = threading.Lock()
+# (name, shape, dtype, lo, hi): where an output lies in a packed float32 vector
+Layout = list[tuple[str, tuple[int, ...], np.dtype, int, int]]
 
 
-def _compiled(env: Env, mode: str = "continuous"):
-    """(reset_fn, step_fn, layout) jitted for env.config, cached at module level.
+class Pieces(NamedTuple):
+    """The pure functions both Gymnasium envs jit, for one (SimConfig, mode).
 
-    reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state, action, params) -> (state', packed); the step's key is
-    fold_in(episode key, t), so no key is carried back to Python (wrapping one costs more
-    than the step's arithmetic).
-    packed is one float32 vector holding obs, reward, terminated, truncated and the info
-    entries (`layout` says where): one device-to-host transfer per step instead of ~30.
-    Params are always passed explicitly, so the cached closure's defaults never matter.
+    reset(key, params) -> (obs (obs_size,), state, info): info holds bounds (4,), speed
+        (m/s), lane, t and, outside the continuous mode, action_mask (n,).
+    outputs(key, state, action, params) -> (state', out): one step without auto-reset;
+        the step's key is fold_in(episode key, t), so no key is carried back to Python
+        (wrapping one costs more than the step's arithmetic). out holds obs, reward,
+        terminated, truncated, the simulator's and hierarchy's info and the extras above.
+    layout / reset_layout: where out / {"obs", **reset info} lie in a packed vector.
     """
+
+    reset: Any
+    outputs: Any
+    layout: Layout
+    reset_layout: Layout
+
+
+def _layout_of(shapes: dict) -> Layout:
+    layout, start = [], 0
+    for k, v in shapes.items():
+        if k == "final_obs":
+            continue
+        size = int(np.prod(v.shape, dtype=np.int64))
+        layout.append((k, tuple(v.shape), np.dtype(v.dtype), start, start + size))
+        start += size
+    return layout
+
+
+def pack(out: dict, layout: Layout) -> jnp.ndarray:
+    """The entries of `out` named in `layout` as one float32 vector (layout's size,).
+
+    Exact for bools and for integers below 2^24 (step counts, lanes, option ids), so one
+    device-to-host transfer per step carries everything instead of ~30."""
+    return jnp.concatenate([jnp.ravel(out[name]).astype(jnp.float32) for name, *_ in layout])
+
+
+_PIECES: dict[tuple[SimConfig, str], Pieces] = {}
+_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Layout]] = {}
+_COMPILED_LOCK = threading.RLock()
+
+
+def pieces(env: Env, mode: str = "continuous") -> Pieces:
+    """The pure reset/step functions of `mode` over `env` (cached per SimConfig and mode).
+    Params are always passed explicitly, so the cached closure's defaults never matter."""
     with _COMPILED_LOCK:
-        fns = _COMPILED.get((env.config, mode))
-        if fns is not None:
-            return fns
+        found = _PIECES.get((env.config, mode))
+        if found is not None:
+            return found
         if mode == "continuous":
             driver, sim_of, action0 = env, (lambda s: s), jnp.zeros(2)
         else:
@@ -79,37 +122,63 @@ def _compiled(env: Env, mode: str = "continuous"):
             sub = jax.random.fold_in(key, sim_of(state).t)
             obs, new, r, term, trunc, info = driver.step_env(sub, state, action, params)
             out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
-            return key, new, {**out, **info, **extras(new)}
+            return new, {**out, **info, **extras(new)}
+
+        key0, p0 = jax.random.key(0), env.default_params
+        obs0, state0, info0 = jax.eval_shape(reset_fn, key0, p0)
+        shapes = jax.eval_shape(outputs, key0, state0, action0, p0)[1]
+        found = Pieces(reset_fn, outputs, _layout_of(shapes), _layout_of({"obs": obs0, **info0}))
+        _PIECES[(env.config, mode)] = found
+        return found
+
+
+def _compiled(env: Env, mode: str = "continuous"):
+    """(reset_fn, step_fn, layout) of the single env, jitted, cached at module level.
+
+    reset_fn(key, params) -> (obs, state, info)
+    step_fn(key, state, action, params) -> (state', packed (layout's size,) float32).
+    """
+    with _COMPILED_LOCK:
+        fns = _COMPILED.get((env.config, mode))
+        if fns is not None:
+            return fns
+        pc = pieces(env, mode)
 
         def step_fn(key, state, action, params):
-            _, new, out = outputs(key, state, action, params)
-            flat = [jnp.ravel(out[entry[0]]).astype(jnp.float32) for entry in layout]
-            return new, jnp.concatenate(flat)
+            new, out = pc.outputs(key, state, action, params)
+            return new, pack(out, pc.layout)
 
-        _, state0 = jax.eval_shape(driver.reset, jax.random.key(0), env.default_params)
-        shapes = jax.eval_shape(outputs, jax.random.key(0), state0, action0, env.default_params)[2]
-        layout, start = [], 0
-        for k, v in shapes.items():
-            if k == "final_obs":
-                continue
-            size = int(np.prod(v.shape, dtype=np.int64))
-            layout.append((k, v.shape, np.dtype(v.dtype), start, start + size))
-            start += size
         # the state is donated: each step replaces it, so its buffers are reused in place
-        fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=1), layout)
+        fns = (jax.jit(pc.reset), jax.jit(step_fn, donate_argnums=1), pc.layout)
         _COMPILED[(env.config, mode)] = fns
         return fns
 
 
-def _unpack(packed: np.ndarray, layout) -> dict:
-    """The host-side inverse of step_fn's packing: name -> Python scalar or NumPy array."""
+def _unpack(packed: np.ndarray, layout: Layout) -> dict:
+    """The host-side inverse of `pack`: name -> Python scalar or NumPy array.
+
+    One `tolist()` turns every scalar at once (numpy's per-element `.item()` cost ~1 us
+    each)."""
+    values = packed.tolist()
     out = {}
     for name, shape, dtype, lo, hi in layout:
         if shape == ():
-            out[name] = dtype.type(packed[lo]).item()
+            out[name] = _PY_SCALAR[dtype.kind](values[lo])
         else:
             out[name] = packed[lo:hi].reshape(shape).astype(dtype)
     return out
+
+
+_PY_SCALAR = {"b": bool, "i": int, "u": int, "f": float}
+
+
+def unpack_batch(packed: np.ndarray, layout: Layout) -> dict:
+    """`_unpack` over a batch: packed (B, size) -> name -> NumPy array (B, *shape)."""
+    b = packed.shape[0]
+    return {
+        name: packed[:, lo:hi].reshape((b, *shape)).astype(dtype)
+        for name, shape, dtype, lo, hi in layout
+    }
 
 
 def _to_host_info(info: dict) -> dict:
@@ -119,6 +188,82 @@ def _to_host_info(info: dict) -> dict:
         a = np.asarray(v)
         out[k] = a.item() if a.ndim == 0 else a
     return out
+
+
+# ---- action validation (shared by HighwayEnv and HighwayVectorEnv) ---------------------------
+def check_action(mode: str, action, batch: int | None = None):
+    """Validate one Gymnasium action (batch None) or a batch of `batch` actions.
+
+    Returns NumPy arrays as the jitted step takes them (leading axis B for a batch):
+    continuous float32 (2,); options / combined int32 (); hybrid (float32 (), int32 ()).
+    Raises ValueError naming the offending value (and env index) for anything outside the
+    action space: wrong shape or type, non-finite, continuous part outside [-1, 1],
+    discrete choice outside [0, n).
+    """
+    lead = () if batch is None else (batch,)
+    if mode in _N_CHOICES:
+        return _check_choice(action, lead, _N_CHOICES[mode], "action")
+    if mode == "hybrid":
+        if not isinstance(action, tuple | list) or len(action) != 2:
+            raise ValueError(
+                f"action={action!r}: expected (Delta-v array {lead + (1,)} in [-1, 1], "
+                f"lateral option int{' array ' + str(lead) if lead else ''} in [0, 4))"
+            )
+        x = _check_box(action[0], lead + (1,), "action[0] (normalised Delta-v)")
+        return x[..., 0], _check_choice(action[1], lead, 4, "action[1] (lateral option)")
+    if mode != "continuous":
+        raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+    return _check_box(action, lead + (2,), "action (Delta-v, Delta-d)")
+
+
+def _where(bad: np.ndarray, lead: tuple) -> tuple[str, Any]:
+    """(' of env i' or '', index of the first offending env / action) for an error."""
+    if not lead:
+        return "", ()
+    i = int(np.argmax(bad.reshape(lead[0], -1).any(-1)))
+    return f" of env {i}", i
+
+
+def _check_choice(action, lead: tuple, n: int, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}={action!r}: not an integer choice ({e})") from e
+    if a.shape != lead or not np.issubdtype(a.dtype, np.integer):
+        kind = f"integers of shape {lead}" if lead else "an integer"
+        raise ValueError(f"{what}={action!r}: must be {kind} in [0, {n})")
+    bad = (a < 0) | (a >= n)
+    if bad.any():
+        env, i = _where(bad, lead)
+        raise ValueError(f"{what}{env}={a[i]!r}: must be an integer in [0, {n})")
+    return a.astype(np.int32)
+
+
+def _check_box(action, shape: tuple, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(action, dtype=np.float32)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}={action!r}: not convertible to a float32 array ({e})") from e
+    if a.shape != shape:
+        raise ValueError(f"{what}: expected shape {shape}, got shape {a.shape}: {action!r}")
+    inside = np.abs(a) <= 1.0  # False for NaN too: one pass in the common case
+    if not inside.all():
+        lead = shape[:-1]
+        finite = np.isfinite(a)
+        env, i = _where(~finite if not finite.all() else ~inside, lead)
+        row = a[i].tolist()
+        if not finite.all():
+            raise ValueError(f"{what}{env}: must be finite, got {row}")
+        raise ValueError(f"{what}{env}={row}: outside the action space [-1, 1]")
+    return a
+
+
+def render_sim(env: Env, sim, params, size, width_m: float, reward: float | None):
+    """rgb_array frame (H, W, 3) uint8 of one SimState `sim` (see viz.render.render_frame)."""
+    from optdrive.viz.render import render_frame
+
+    info = None if reward is None else {"reward": reward}
+    return render_frame(env, sim, params, width_m=width_m, size=size, info=info)
 
 
 class HighwayEnv(gymnasium.Env):
@@ -134,7 +279,8 @@ class HighwayEnv(gymnasium.Env):
         **config_fields: SimConfig fields, e.g. n_vehicles=30, road="hwsim".
 
     Observation: (obs_size,) float32, normalised to about [-1, 1] but not bounded, so the
-    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32). Reward: float in [-1, 1].
+    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32) (other modes: ACTION_SPACES);
+    anything outside the space raises ValueError (`check_action`). Reward: float in [-1, 1].
     terminated: the ego collided; truncated: params.max_steps steps were taken.
     Info: the simulator's info (penalties p_f, p_v, p_c, p_r, collision, dv, dd, bounds, ...)
     plus speed, lane and t, as Python scalars and NumPy arrays.
@@ -242,7 +388,7 @@ class HighwayEnv(gymnasium.Env):
     def step(self, action):
         if self._state is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
-        a = self._check_action(action)
+        a = check_action(self.mode, action)
         self._state, packed = self._step_fn(self._key, self._state, a, self._params)
         info = _unpack(np.asarray(packed), self._layout)
         self._mask = info.get("action_mask")
@@ -262,40 +408,6 @@ class HighwayEnv(gymnasium.Env):
             return np.ones(1, bool)
         return np.asarray(self._mask, bool)
 
-    def _check_action(self, action):
-        if self.mode in ("options", "combined"):
-            n = self.action_space.n
-            try:
-                a = np.asarray(action)
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"action={action!r}: not an integer choice ({e})") from e
-            if a.shape != () or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < n:
-                raise ValueError(f"action={action!r}: must be an integer in [0, {n}) ({self.mode})")
-            return np.int32(a)
-        if self.mode == "hybrid":
-            if not isinstance(action, tuple | list) or len(action) != 2:
-                raise ValueError(
-                    f"action={action!r}: expected (dv array (1,), lateral int in [0, 4))"
-                )
-            x = self._check_box(action[0], (1,), "action[0] (normalised Delta-v)")
-            o = np.asarray(action[1])
-            if o.shape != () or not np.issubdtype(o.dtype, np.integer) or not 0 <= int(o) < 4:
-                raise ValueError(f"action[1]={action[1]!r}: must be an integer in [0, 4)")
-            return (np.float32(x[0]), np.int32(o))
-        return self._check_box(action, (2,), "action (Delta-v, Delta-d in [-1, 1])")
-
-    @staticmethod
-    def _check_box(action, shape, what) -> np.ndarray:
-        try:
-            a = np.asarray(action, dtype=np.float32)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"action={action!r}: not convertible to a float32 array ({e})") from e
-        if a.shape != shape:
-            raise ValueError(f"{what}: expected shape {shape}, got shape {a.shape}: {action!r}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: must be finite, got {a.tolist()} (shape {a.shape})")
-        return a
-
     def render(self):
         if self.render_mode is None:
             gymnasium.logger.warn(
@@ -304,17 +416,9 @@ class HighwayEnv(gymnasium.Env):
             return None
         if self._state is None:
             raise RuntimeError("HighwayEnv.render: call reset() before render()")
-        from optdrive.viz.render import render_frame
-
-        info = None if self._last_reward is None else {"reward": self._last_reward}
         sim = self._state if self.mode == "continuous" else self._state.sim
-        return render_frame(
-            self._env,
-            sim,
-            self._params,
-            width_m=self.render_width_m,
-            size=self.render_size,
-            info=info,
+        return render_sim(
+            self._env, sim, self._params, self.render_size, self.render_width_m, self._last_reward
         )
 
     def close(self):
