@@ -17,7 +17,11 @@ def _register() -> None:
     except ImportError:  # gymnasium is a core dependency; tolerate a partial install
         return
     if "optdrive/Highway-v0" not in gymnasium.registry:
-        gymnasium.register(id="optdrive/Highway-v0", entry_point="optdrive.gym:HighwayEnv")
+        gymnasium.register(
+            id="optdrive/Highway-v0",
+            entry_point="optdrive.gym:HighwayEnv",
+            vector_entry_point="optdrive.gym_vector:HighwayVectorEnv",
+        )
 
 
 _register()

@@ -1,0 +1,369 @@
+"""Batched Gymnasium adapter: `HighwayVectorEnv`, the vector entry point of
+"optdrive/Highway-v0".
+
+B environments stepped in ONE jitted call (the single env's pure step, `gym.pieces`,
+vmapped), NumPy in and out, one device-to-host transfer per step:
+
+    venv = gymnasium.make_vec("optdrive/Highway-v0", num_envs=64,
+                              vectorization_mode="vector_entry_point", mode="combined")
+    obs, info = venv.reset(seed=0)                  # obs (64, obs_size) float32
+    masks = venv.action_masks()                     # (64, 16) bool
+    obs, rewards, terminated, truncated, info = venv.step(actions)
+
+Autoreset: Gymnasium's AutoresetMode.SAME_STEP (metadata["autoreset_mode"]). Where an
+episode ends, step returns the first observation of the next episode; info["final_obs"]
+(object array, None elsewhere) holds the observation it ended in and info["final_info"] its
+step's info, both with masks `_final_obs` / `_final_info`; that env's other info entries
+are its reset info (bounds, speed, lane, t, action_mask), and the step-only entries are
+masked off (`_key` False, value 0): the layout SyncVectorEnv builds in SAME_STEP mode.
+
+Seeding follows SyncVectorEnv: reset(seed=s) seeds env i with s + i, reset(seed=[s0, ...])
+env i with s_i, and env i then draws exactly the keys a `HighwayEnv` seeded alike draws, in
+episode after episode (its next episode's keys are drawn on the host when one starts, and
+wait on the device for the step that ends it). So env i of the vector env is the single env
+with the same seed, step by step. Invalid actions raise ValueError naming the env
+(`gym.check_action`).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from optdrive.gym import ACTION_SPACES, HighwayEnv, check_action, pack, pieces, render_sim
+from optdrive.gym import unpack_batch as _unpack_batch
+from optdrive.options.hierarchy import MODES, mask_size
+from optdrive.sim.config import EnvParams, SimConfig
+from optdrive.sim.env import Env
+
+__all__ = ["HighwayVectorEnv"]
+
+_STEP_ONLY = ("obs", "reward", "terminated", "truncated")
+_COMPILED: dict[tuple, tuple[Any, Any]] = {}
+_LOCK = threading.Lock()
+
+
+def _wrap(words):
+    """Key from its uint32 words (2,): the single env wraps its keys the same way."""
+    return jax.random.wrap_key_data(words, impl="threefry2x32")
+
+
+def _compiled(env: Env, mode: str, mesh: Mesh):
+    """(reset_fn, step_fn) of B envs, jitted over `mesh` (batch split over its devices).
+
+    reset_fn(words (B, 2, 2) uint32, params) -> (episode words (B, 2), states, packed
+        (B, reset size)): words[:, 0] is the reset key, words[:, 1] the episode's key.
+    step_fn(episode words (B, 2), states, actions, params, pending (B, 2, 2)) ->
+        (episode words', states', packed (B, step size + reset size)). Envs whose episode
+        ended are reset with their pending words, under one lax.cond on any(done) (a reset
+        costs several steps and is rare); their reset outputs fill the packed tail (zeros
+        elsewhere). States and episode words are donated.
+    """
+    key = (env.config, mode, tuple(d.id for d in mesh.devices.flat))
+    with _LOCK:
+        fns = _COMPILED.get(key)
+        if fns is not None:
+            return fns
+        pc = pieces(env, mode)
+        reset_size = pc.reset_layout[-1][-1]
+
+        def reset_one(words, params):
+            obs, state, info = pc.reset(_wrap(words[0]), params)
+            return state, pack({"obs": obs, **info}, pc.reset_layout)
+
+        def reset_fn(words, params):
+            states, packed = jax.vmap(reset_one, in_axes=(0, None))(words, params)
+            return words[:, 1], states, packed
+
+        def step_one(ep, state, action, params):
+            new, out = pc.outputs(_wrap(ep), state, action, params)
+            return new, pack(out, pc.layout), out["terminated"] | out["truncated"]
+
+        def step_fn(ep, states, actions, params, pending):
+            step = jax.vmap(step_one, in_axes=(0, 0, 0, None))
+            new, packed, done = step(ep, states, actions, params)
+
+            def with_resets(operand):
+                ep, new = operand
+                ep_r, states_r, packed_r = reset_fn(pending, params)
+
+                def pick(a, b):
+                    return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+
+                tail = jnp.where(done[:, None], packed_r, 0.0)
+                return pick(ep_r, ep), jax.tree_util.tree_map(pick, states_r, new), tail
+
+            def without(operand):
+                ep, new = operand
+                return ep, new, jnp.zeros((done.shape[0], reset_size), jnp.float32)
+
+            ep, new, tail = jax.lax.cond(jnp.any(done), with_resets, without, (ep, new))
+            return ep, new, jnp.concatenate([packed, tail], axis=1)
+
+        batch = NamedSharding(mesh, PartitionSpec("env"))  # leading axis B split over devices
+        shared = NamedSharding(mesh, PartitionSpec())
+        fns = (
+            jax.jit(reset_fn, in_shardings=(batch, shared), out_shardings=batch),
+            jax.jit(
+                step_fn,
+                in_shardings=(batch, batch, batch, shared, batch),
+                out_shardings=batch,
+                donate_argnums=(0, 1),
+            ),
+        )
+        _COMPILED[key] = fns
+        return fns
+
+
+class HighwayVectorEnv(VectorEnv):
+    """`num_envs` optdrive highways as one Gymnasium vector env (NumPy, float32 obs).
+
+    Args:
+        num_envs: B, the number of environments.
+        render_mode: None or "rgb_array": render() returns the (H, W, 3) uint8 frame of env
+            `render_env` (an attribute: set it to watch another env).
+        mode, scenario, config, params, **config_fields: as for `HighwayEnv` (all B envs
+            share the SimConfig and EnvParams).
+        devices: how many local devices to split the batch over (the largest count <= it
+            that divides B; None: all, e.g. one per CPU core under `optdrive bench`).
+
+    Spaces: single_observation_space Box(-inf, inf, (obs_size,)), single_action_space as
+    `HighwayEnv`; observation_space / action_space are their batches (Gymnasium's
+    batch_space: (B, ...) Boxes, MultiDiscrete for Discrete, a Tuple of both for hybrid).
+    step returns obs (B, obs_size) float32, rewards (B,) float64, terminated / truncated
+    (B,) bool and infos in Gymnasium's vector convention (key -> (B, ...) array, `_key` ->
+    (B,) bool mask). Seeding and autoreset: see the module docstring.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 10,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    render_size = HighwayEnv.render_size
+    render_width_m = HighwayEnv.render_width_m
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        render_mode: str | None = None,
+        mode: str = "continuous",
+        scenario: str = "random",
+        config: SimConfig | None = None,
+        params: EnvParams | None = None,
+        render_env: int = 0,
+        devices: int | None = None,
+        **config_fields,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r}: must be None or one of "
+                f"{self.metadata['render_modes']}"
+            )
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+        self.num_envs = int(num_envs)
+        self.render_mode, self.mode = render_mode, mode
+        self.render_env = render_env
+        self._env = HighwayEnv._make_sim(scenario, config, params, config_fields)
+        self._params = jax.device_put(self._env.default_params)
+        avail = jax.local_devices()
+        n_dev = min(len(avail) if devices is None else max(int(devices), 1), len(avail))
+        while self.num_envs % n_dev:
+            n_dev -= 1
+        self._mesh = Mesh(np.array(avail[:n_dev]), ("env",))
+        self._reset_fn, self._step_fn = _compiled(self._env, mode, self._mesh)
+        pc = pieces(self._env, mode)
+        self._layout, self._reset_layout = pc.layout, pc.reset_layout
+        self._step_size = pc.layout[-1][-1]
+        self._reset_keys = tuple(name for name, *_ in pc.reset_layout if name != "obs")
+        self._batch_sharding = NamedSharding(self._mesh, PartitionSpec("env"))
+        dt = self._env.config.dt
+        if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
+            self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
+
+        n = self._env.obs_size
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self.single_action_space = ACTION_SPACES[mode]()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._pending = np.zeros((self.num_envs, 2, 2), np.uint32)  # next episode's words
+        self._pending_dev = None
+        self._state = self._ep = self._mask = self._last_rewards = None
+
+    # ---- properties -----------------------------------------------------------------------
+    @property
+    def sim(self) -> Env:
+        """The functional environment underneath (shared by all B envs)."""
+        return self._env
+
+    @property
+    def config(self) -> SimConfig:
+        return self._env.config
+
+    @property
+    def params(self) -> EnvParams:
+        return self._params
+
+    @property
+    def devices_used(self) -> int:
+        """Devices the batch is split over."""
+        return self._mesh.devices.size
+
+    @property
+    def state(self):
+        """The batched state (device arrays, leading axis B), None before reset. Donated to
+        the next step: do not keep it across steps."""
+        return self._state
+
+    # ---- API ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        """Reset all B envs. seed: None (continue each env's stream), an int s (env i gets
+        s + i) or a list of B ints / None. options: {"params": EnvParams} from now on.
+        Returns obs (B, obs_size) float32 and infos (bounds, speed, lane, t, action_mask)."""
+        seeds = self._seeds(seed)
+        if isinstance(seed, int):
+            super().reset(seed=seed)  # VectorEnv.np_random / np_random_seed
+        if options and "params" in options:
+            Env(self._env.config, options["params"])  # validates; raises ValueError
+            self._params = jax.device_put(options["params"])
+        words = np.empty((self.num_envs, 2, 2), np.uint32)
+        for i, s in enumerate(seeds):
+            if s is not None or self._rngs[i] is None:
+                # a new stream: its first draw starts this episode (as HighwayEnv.reset)
+                self._rngs[i] = seeding.np_random(s)[0]
+                words[i] = self._draw(i)
+            else:
+                words[i] = self._pending[i]
+            self._pending[i] = self._draw(i)
+        self._pending_dev = jax.device_put(self._pending, self._batch_sharding)
+        self._ep, self._state, packed = self._reset_fn(words, self._params)
+        out = _unpack_batch(np.asarray(packed), self._reset_layout)
+        obs = out.pop("obs")
+        self._mask = out.get("action_mask")
+        self._last_rewards = None
+        return obs, self._with_masks(out)
+
+    def step(self, actions):
+        """Step all B envs with actions of `action_space` (NumPy, leading axis B)."""
+        if self._state is None:
+            raise RuntimeError("HighwayVectorEnv.step: call reset() before step()")
+        a = check_action(self.mode, actions, self.num_envs)
+        self._ep, self._state, packed = self._step_fn(
+            self._ep, self._state, a, self._params, self._pending_dev
+        )
+        packed = np.asarray(packed)  # the one device-to-host transfer of the step
+        out = _unpack_batch(packed[:, : self._step_size], self._layout)
+        obs, rewards = out.pop("obs"), out.pop("reward").astype(np.float64)
+        term, trunc = out.pop("terminated"), out.pop("truncated")
+        infos = self._with_masks(out)
+        done = term | trunc
+        if done.any():
+            obs = self._autoreset(done, obs, out, infos, packed[:, self._step_size :])
+        self._mask = infos.get("action_mask")
+        self._last_rewards = rewards
+        return obs, rewards, term, trunc, infos
+
+    def action_masks(self) -> np.ndarray:
+        """(B, n) bool: open master choices of every env now (after autoreset); n = 6, 16
+        or 4 (options, combined, hybrid); continuous: (B, 1) True."""
+        if self._state is None:
+            raise RuntimeError("HighwayVectorEnv.action_masks: call reset() first")
+        if self._mask is None:
+            return np.ones((self.num_envs, mask_size(self.mode)), bool)
+        return self._mask.copy()
+
+    def render(self):
+        """rgb_array frame (H, W, 3) uint8 of env `render_env`."""
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "HighwayVectorEnv.render: no render_mode was set; pass render_mode='rgb_array'"
+            )
+            return None
+        if self._state is None:
+            raise RuntimeError("HighwayVectorEnv.render: call reset() before render()")
+        i = self.render_env
+        if not 0 <= i < self.num_envs:
+            raise ValueError(f"render_env={i}: must be in [0, {self.num_envs})")
+        state = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), self._state)
+        sim = state if self.mode == "continuous" else state.sim
+        reward = None if self._last_rewards is None else float(self._last_rewards[i])
+        return render_sim(
+            self._env, sim, self._params, self.render_size, self.render_width_m, reward
+        )
+
+    def close_extras(self, **kwargs):
+        self._state = self._ep = self._pending_dev = None
+
+    # ---- helpers --------------------------------------------------------------------------
+    def _seeds(self, seed) -> list:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            if seed < 0:
+                raise ValueError(f"seed={seed}: must be >= 0")
+            return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, list | tuple):
+            if len(seed) != self.num_envs:
+                raise ValueError(f"seed: {len(seed)} seeds for num_envs={self.num_envs}")
+            for i, s in enumerate(seed):
+                ok = s is None or (isinstance(s, int | np.integer) and not isinstance(s, bool))
+                if not ok or (s is not None and s < 0):
+                    raise ValueError(f"seed[{i}]={s!r}: must be None or an integer >= 0")
+            return [None if s is None else int(s) for s in seed]
+        raise ValueError(f"seed={seed!r}: must be None, an int or a list of {self.num_envs}")
+
+    def _draw(self, i: int) -> np.ndarray:
+        """Env i's next episode words (2, 2): what HighwayEnv.reset draws from np_random."""
+        return self._rngs[i].integers(0, 2**32, size=(2, 2), dtype=np.uint32)
+
+    def _with_masks(self, out: dict) -> dict:
+        """Gymnasium's vector info: every entry present in every env (masks all True)."""
+        infos = {}
+        for k, v in out.items():
+            infos[k], infos[f"_{k}"] = v, np.ones(self.num_envs, bool)
+        return infos
+
+    def _autoreset(self, done, obs, out, infos, tail) -> np.ndarray:
+        """Rewrite the outputs of the envs whose episode ended (SAME_STEP layout) and draw
+        their next episodes' keys. Returns the observations after autoreset."""
+        idx = np.flatnonzero(done)
+        reset = _unpack_batch(tail[idx], self._reset_layout)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in idx:
+            final_obs[i] = obs[i].copy()
+        final_info = {}
+        for k, v in out.items():
+            final_info[k] = np.zeros_like(v)
+            final_info[k][idx] = v[idx]
+            final_info[f"_{k}"] = done.copy()
+        infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
+        infos["final_info"], infos["_final_info"] = final_info, done.copy()
+        obs = obs.copy()
+        obs[idx] = reset["obs"]
+        for k in out:
+            if k in self._reset_keys:
+                infos[k][idx] = reset[k]
+            else:  # a step-only entry: the reset info has none
+                infos[k][idx] = 0
+                infos[f"_{k}"][idx] = False
+                if not infos[f"_{k}"].any():  # no env has it (as SyncVectorEnv: no key)
+                    del infos[k], infos[f"_{k}"]
+        for i in idx:
+            self._pending[i] = self._draw(i)
+        self._pending_dev = jax.device_put(self._pending, self._batch_sharding)
+        return obs
