@@ -72,6 +72,8 @@ def test_same_seed_same_episode_different_seeds_differ(env):
     [
         (np.array([np.nan, 0.0], np.float32), "finite"),
         (np.array([0.0, np.inf], np.float32), "finite"),
+        (np.array([1.5, 0.0], np.float32), r"\[1\.5, 0\.0\]: outside the action space"),
+        (np.array([0.0, -1.001], np.float32), "outside the action space"),
         (np.zeros(3, np.float32), r"shape \(3,\)"),
         (np.zeros((1, 2), np.float32), r"shape \(1, 2\)"),
         ("left", "action"),
@@ -81,6 +83,16 @@ def test_bad_action_raises(env, action, match):
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match):
         env.unwrapped.step(action)
+
+
+def test_state_property_is_the_simulator_state(env):
+    from optdrive.sim import SimState
+
+    obs, _ = env.reset(seed=2)
+    state = env.unwrapped.state
+    assert isinstance(state, SimState) and int(state.t) == 0
+    env.step(np.zeros(2, np.float32))
+    assert int(env.unwrapped.state.t) == 1
 
 
 def test_render_rgb_array(env):

@@ -133,23 +133,32 @@ def pieces(env: Env, mode: str = "continuous") -> Pieces:
 
 
 def _compiled(env: Env, mode: str = "continuous"):
-    """(reset_fn, step_fn, layout) of the single env, jitted, cached at module level.
+    """(reset_fn, step_fn, layout, state_def) of the single env, jitted, cached per
+    SimConfig and mode.
 
     reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state, action, params) -> (state', packed (layout's size,) float32).
+    step_fn(key, state leaves, action, params leaves) -> (state' leaves, packed (layout's
+    size,) float32). State and params travel as flat tuples of arrays (state_def and
+    EnvParams' treedef rebuild them inside): jit flattens a tuple in C++, while each
+    dataclass node (EnvParams, SimState, HierState, OptionStatus) is a call back into
+    Python on every step.
     """
     with _COMPILED_LOCK:
         fns = _COMPILED.get((env.config, mode))
         if fns is not None:
             return fns
         pc = pieces(env, mode)
+        state0 = jax.eval_shape(pc.reset, jax.random.key(0), env.default_params)[1]
+        state_def = jax.tree_util.tree_structure(state0)
+        params_def = jax.tree_util.tree_structure(env.default_params)
 
-        def step_fn(key, state, action, params):
+        def step_fn(key, leaves, action, p_leaves):
+            state, params = state_def.unflatten(leaves), params_def.unflatten(p_leaves)
             new, out = pc.outputs(key, state, action, params)
-            return new, pack(out, pc.layout)
+            return tuple(jax.tree_util.tree_leaves(new)), pack(out, pc.layout)
 
         # the state is donated: each step replaces it, so its buffers are reused in place
-        fns = (jax.jit(pc.reset), jax.jit(step_fn, donate_argnums=1), pc.layout)
+        fns = (jax.jit(pc.reset), jax.jit(step_fn, donate_argnums=1), pc.layout, state_def)
         _COMPILED[(env.config, mode)] = fns
         return fns
 
@@ -312,9 +321,9 @@ class HighwayEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.mode = mode
         self._env = self._make_sim(scenario, config, params, config_fields)
-        self._reset_fn, self._step_fn, self._layout = _compiled(self._env, mode)
-        # params as device arrays once: no per-step conversion of ~60 Python scalars
-        self._params = jax.device_put(self._env.default_params)
+        fns = _compiled(self._env, mode)
+        self._reset_fn, self._step_fn, self._layout, self._state_def = fns
+        self._set_params(self._env.default_params)
         dt = self._env.config.dt
         if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
             self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
@@ -323,7 +332,7 @@ class HighwayEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
         self.action_space = ACTION_SPACES[mode]()
         self._mask = None
-        self._state = None
+        self._leaves = None  # the state's arrays (see _compiled)
         self._key = None
         self._last_reward: float | None = None
 
@@ -363,7 +372,12 @@ class HighwayEnv(gymnasium.Env):
     def state(self):
         """The current state (device arrays; a HierState outside the continuous mode), None
         before the first reset. It is donated to the next step: do not keep it across steps."""
-        return self._state
+        return None if self._leaves is None else self._state_def.unflatten(self._leaves)
+
+    def _set_params(self, params: EnvParams) -> None:
+        # device arrays once: no per-step conversion of ~45 Python scalars
+        self._params = jax.device_put(params)
+        self._p_leaves = tuple(jax.tree_util.tree_leaves(self._params))
 
     # ---- API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -374,11 +388,12 @@ class HighwayEnv(gymnasium.Env):
         super().reset(seed=seed)
         if options and "params" in options:
             Env(self._env.config, options["params"])  # validates; raises ValueError
-            self._params = jax.device_put(options["params"])
+            self._set_params(options["params"])
         words = self.np_random.integers(0, 2**32, size=(2, 2), dtype=np.uint32)
         k_reset = jax.random.wrap_key_data(jnp.asarray(words[0]), impl="threefry2x32")
         self._key = jax.random.wrap_key_data(jnp.asarray(words[1]), impl="threefry2x32")
-        obs, self._state, info = self._reset_fn(k_reset, self._params)
+        obs, state, info = self._reset_fn(k_reset, self._params)
+        self._leaves = tuple(jax.tree_util.tree_leaves(state))
         self._last_reward = None
         obs, info = jax.device_get((obs, info))
         info = _to_host_info(info)
@@ -386,10 +401,10 @@ class HighwayEnv(gymnasium.Env):
         return np.asarray(obs, np.float32), info
 
     def step(self, action):
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
         a = check_action(self.mode, action)
-        self._state, packed = self._step_fn(self._key, self._state, a, self._params)
+        self._leaves, packed = self._step_fn(self._key, self._leaves, a, self._p_leaves)
         info = _unpack(np.asarray(packed), self._layout)
         self._mask = info.get("action_mask")
         obs = np.asarray(info.pop("obs"), np.float32)
@@ -402,7 +417,7 @@ class HighwayEnv(gymnasium.Env):
 
         options (6,), combined (16,), hybrid (4,) lateral options; continuous: (1,) True.
         """
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.action_masks: call reset() first")
         if self._mask is None:
             return np.ones(1, bool)
@@ -414,13 +429,13 @@ class HighwayEnv(gymnasium.Env):
                 "HighwayEnv.render: no render_mode was set; pass render_mode='rgb_array'"
             )
             return None
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.render: call reset() before render()")
-        sim = self._state if self.mode == "continuous" else self._state.sim
+        sim = self.state if self.mode == "continuous" else self.state.sim
         return render_sim(
             self._env, sim, self._params, self.render_size, self.render_width_m, self._last_reward
         )
 
     def close(self):
-        self._state = None
+        self._leaves = None
         self._key = None
