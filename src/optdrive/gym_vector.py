@@ -110,14 +110,31 @@ def _compiled(env: Env, mode: str, mesh: Mesh):
             ep, new, tail = jax.lax.cond(jnp.any(done), with_resets, without, (ep, new))
             return ep, new, jnp.concatenate([packed, tail], axis=1)
 
-        batch = NamedSharding(mesh, PartitionSpec("env"))  # leading axis B split over devices
-        shared = NamedSharding(mesh, PartitionSpec())
+        # each device runs its share of the batch on its own (shard_map), so the reset
+        # cond is taken per shard: no cross-device reduction of `done` in the step.
+        # check_vma=False: every value inside is per shard, and the cond's no-reset branch
+        # (constant zeros) would otherwise need a pcast to match the reset branch's type
+        env_axis, shared = PartitionSpec("env"), PartitionSpec()
+        on_env, on_all = NamedSharding(mesh, env_axis), NamedSharding(mesh, shared)
+        step_specs = (env_axis, env_axis, env_axis, shared, env_axis)
         fns = (
-            jax.jit(reset_fn, in_shardings=(batch, shared), out_shardings=batch),
             jax.jit(
-                step_fn,
-                in_shardings=(batch, batch, batch, shared, batch),
-                out_shardings=batch,
+                jax.shard_map(
+                    reset_fn,
+                    mesh=mesh,
+                    in_specs=(env_axis, shared),
+                    out_specs=env_axis,
+                    check_vma=False,
+                ),
+                in_shardings=(on_env, on_all),
+                out_shardings=on_env,
+            ),
+            jax.jit(
+                jax.shard_map(
+                    step_fn, mesh=mesh, in_specs=step_specs, out_specs=env_axis, check_vma=False
+                ),
+                in_shardings=(on_env, on_env, on_env, on_all, on_env),
+                out_shardings=on_env,
                 donate_argnums=(0, 1),
             ),
         )
@@ -333,9 +350,10 @@ class HighwayVectorEnv(VectorEnv):
 
     def _with_masks(self, out: dict) -> dict:
         """Gymnasium's vector info: every entry present in every env (masks all True)."""
+        masks = np.ones((len(out), self.num_envs), bool)  # one allocation, a row per key
         infos = {}
-        for k, v in out.items():
-            infos[k], infos[f"_{k}"] = v, np.ones(self.num_envs, bool)
+        for row, (k, v) in zip(masks, out.items(), strict=True):
+            infos[k], infos[f"_{k}"] = v, row
         return infos
 
     def _autoreset(self, done, obs, out, infos, tail) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 Timings are taken after compilation, inside one jitted `lax.scan`, best of `repeats`.
 The batch is split over the host's devices (one per CPU core, see `cli.main`) with pmap.
+`--gym` and `--vector` time the Gymnasium APIs instead: one env, or `batch` envs through
+`gymnasium.make_vec` (HighwayVectorEnv), NumPy in and out, one Python call per step.
 """
 
 from __future__ import annotations
@@ -138,6 +140,59 @@ def gym_throughput(vehicles=50, steps=1000, repeats=3, seed=0):
     }
 
 
+def vector_throughput(vehicles=50, batch=256, steps=200, repeats=3, devices=0, seed=0):
+    """Env-steps per second of `batch` envs through the Gymnasium vector API (random
+    actions drawn beforehand, NumPy in and out, autoresets included).
+
+    Best (and median) of `repeats` runs of `steps` vector steps, after two warm-up steps
+    (the first compiles; the second sees the first's output placement)."""
+    import gymnasium
+
+    import optdrive  # noqa: F401  (registers the id)
+
+    env, params = full_density_env(vehicles, "sorted")
+    venv = gymnasium.make_vec(
+        "optdrive/Highway-v0",
+        num_envs=batch,
+        vectorization_mode="vector_entry_point",
+        config=env.config,
+        params=params,
+        devices=devices or None,
+    )
+    venv.reset(seed=seed)
+    venv.action_space.seed(seed)
+    actions = [venv.action_space.sample() for _ in range(steps)]
+    t0 = time.perf_counter()
+    venv.step(actions[0])
+    compile_s = time.perf_counter() - t0
+    venv.step(actions[1 % steps])
+    times, ended = [], 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for a in actions:
+            _, rewards, term, trunc, _ = venv.step(a)
+            ended += int(np.count_nonzero(term | trunc))
+        times.append(time.perf_counter() - t0)
+    used = venv.unwrapped.devices_used
+    venv.close()
+    best = min(times)
+    return {
+        "benchmark": "sim_vector",
+        "env_steps_per_s": batch * steps / best,
+        "env_steps_per_s_median": batch * steps / float(np.median(times)),
+        "batch": batch,
+        "vehicles": vehicles,
+        "steps": steps,
+        "repeats": repeats,
+        "episodes_ended": ended,
+        "devices_used": used,
+        "device": device_name(),
+        "compile_plus_first_step_s": compile_s,
+        "peak_rss_mb": peak_rss_mb(),
+        "finite": bool(np.isfinite(rewards).all()),
+    }
+
+
 @dataclass
 class SimBench:
     """Simulator throughput: env-steps/s inside lax.scan after compilation."""
@@ -158,6 +213,9 @@ class SimBench:
     """Print one JSON object instead of a table."""
     gym: bool = False
     """Measure single-env steps/s through the Gymnasium API instead."""
+    vector: bool = False
+    """Measure env-steps/s of `batch` envs (default 256; table: 16, 256, 1024) through the
+    Gymnasium vector API (make_vec, NumPy in and out) instead."""
 
 
 def run_sim_bench(cfg: SimBench) -> dict | list:
@@ -165,6 +223,16 @@ def run_sim_bench(cfg: SimBench) -> dict | list:
         raise ValueError(f"neighbours={cfg.neighbours!r}: must be sorted, pairwise or both")
     if cfg.steps < 1 or cfg.repeats < 1:
         raise ValueError(f"steps={cfg.steps}, repeats={cfg.repeats}: both must be >= 1")
+    if cfg.gym and cfg.vector:
+        raise ValueError("gym and vector: choose one of --gym and --vector")
+    if cfg.vector:
+        batches = [cfg.batch] if cfg.batch else ([256] if cfg.json else [16, 256, 1024])
+        rows = [
+            vector_throughput(cfg.vehicles, b, cfg.steps, cfg.repeats, cfg.devices) for b in batches
+        ]
+        cols = ["batch", "env_steps_per_s", "env_steps_per_s_median", "devices_used"]
+        _emit(rows, cfg.json, cols + ["peak_rss_mb"])
+        return rows[0] if cfg.json else rows
     if cfg.gym:
         res = gym_throughput(cfg.vehicles, steps=max(cfg.steps, 1000), repeats=cfg.repeats)
         cols = ["gym_steps_per_s", "gym_steps_per_s_median", "vehicles", "steps", "peak_rss_mb"]
