@@ -1,6 +1,7 @@
 """The batched Gymnasium env: equal to B single envs step by step (SyncVectorEnv in
 SAME_STEP mode is the reference), autoreset, seeding, input checks, make_vec, render."""
 
+import json
 import os
 import subprocess
 import sys
@@ -272,3 +273,28 @@ def test_batch_split_over_two_devices_matches_one():
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-3000:]
+
+
+def test_bench_sim_vector_json():
+    """`optdrive bench sim --vector --json`: one JSON object, the batch over the cores."""
+    cmd = [sys.executable, "-m", "optdrive.cli", "bench", "sim", "--vector", "--batch", "4"]
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    src = os.path.join(os.path.dirname(__file__), "..", "src")
+    env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(src), env.get("PYTHONPATH", "")])
+    res = subprocess.run(
+        [*cmd, "--steps", "3", "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["benchmark"] == "sim_vector" and out["batch"] == 4 and out["finite"]
+    cores = os.cpu_count() or 1
+    assert out["env_steps_per_s"] > 0
+    assert out["devices_used"] == max(d for d in range(1, cores + 1) if 4 % d == 0)
+    from optdrive.bench.sim import SimBench, run_sim_bench
+
+    with pytest.raises(ValueError, match="--gym and --vector"):
+        run_sim_bench(SimBench(gym=True, vector=True))
