@@ -48,7 +48,6 @@ from optdrive.sim.env import Env
 
 __all__ = ["HighwayVectorEnv"]
 
-_STEP_ONLY = ("obs", "reward", "terminated", "truncated")
 _COMPILED: dict[tuple, tuple[Any, Any]] = {}
 _LOCK = threading.Lock()
 
