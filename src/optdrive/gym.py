@@ -182,10 +182,13 @@ _PY_SCALAR = {"b": bool, "i": int, "u": int, "f": float}
 
 
 def unpack_batch(packed: np.ndarray, layout: Layout) -> dict:
-    """`_unpack` over a batch: packed (B, size) -> name -> NumPy array (B, *shape)."""
+    """`_unpack` over a batch: packed (B, size) -> name -> NumPy array (B, *shape).
+
+    float32 entries are views into `packed` (no copy; the caller hands out a fresh packed
+    array every step), the others converted copies."""
     b = packed.shape[0]
     return {
-        name: packed[:, lo:hi].reshape((b, *shape)).astype(dtype)
+        name: packed[:, lo:hi].reshape((b, *shape)).astype(dtype, copy=False)
         for name, shape, dtype, lo, hi in layout
     }
 

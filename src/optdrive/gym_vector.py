@@ -268,8 +268,8 @@ class HighwayVectorEnv(VectorEnv):
             self._pending[i] = self._draw(i)
         self._pending_dev = jax.device_put(self._pending, self._batch_sharding)
         self._ep, self._state, packed = self._reset_fn(words, self._params)
-        out = _unpack_batch(np.asarray(packed), self._reset_layout)
-        obs = out.pop("obs")
+        out = _unpack_batch(np.array(packed), self._reset_layout)
+        obs = np.ascontiguousarray(out.pop("obs"))
         self._mask = out.get("action_mask")
         self._last_rewards = None
         return obs, self._with_masks(out)
@@ -282,9 +282,12 @@ class HighwayVectorEnv(VectorEnv):
         self._ep, self._state, packed = self._step_fn(
             self._ep, self._state, a, self._params, self._pending_dev
         )
-        packed = np.asarray(packed)  # the one device-to-host transfer of the step
+        # the one device-to-host transfer of the step, into a writable host array of our own
+        # (np.asarray of a CPU device array is a read-only view; the infos are views of this)
+        packed = np.array(packed)
         out = _unpack_batch(packed[:, : self._step_size], self._layout)
-        obs, rewards = out.pop("obs"), out.pop("reward").astype(np.float64)
+        # obs contiguous for the caller's batched arithmetic; rewards float64 as Gymnasium's
+        obs, rewards = np.ascontiguousarray(out.pop("obs")), out.pop("reward").astype(np.float64)
         term, trunc = out.pop("terminated"), out.pop("truncated")
         infos = self._with_masks(out)
         done = term | trunc
