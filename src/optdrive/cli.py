@@ -299,7 +299,9 @@ def main(argv: list[str] | None = None) -> None:
     cmd, rest = argv[0], argv[1:]
     try:
         if cmd == "bench":
-            if rest[:1] == ["sim"]:  # only the sim bench splits its batch over devices
+            # only the sim bench splits its batch over devices; --gym steps one env, which
+            # runs slower beside a second host device (1,988-2,822 vs 3,589-4,696 steps/s)
+            if rest[:1] == ["sim"] and "--gym" not in rest:
                 _use_all_cores()
             _bench(rest)
         elif cmd == "render":
