@@ -3,6 +3,8 @@
 One environment, NumPy in and out, for code written against the Gymnasium API. The
 simulator underneath is the functional `optdrive.sim.Env`; its `reset` and `step_env` are
 jitted once per SimConfig and shared by every HighwayEnv of that config (module cache).
+The batched `optdrive.gym_vector.HighwayVectorEnv` (`gymnasium.make_vec`) is built from
+the same pure pieces (`pieces`).
 
     env = gymnasium.make("optdrive/Highway-v0", scenario="overtaking", render_mode="rgb_array")
     obs, info = env.reset(seed=0)
@@ -10,12 +12,18 @@ jitted once per SimConfig and shared by every HighwayEnv of that config (module 
 
 The action is the ego's normalised low-level action x in [-1, 1]^2 (Delta-v, Delta-d),
 mapped onto the state-dependent safety bounds (0 = keep speed and offset).
+
+Action validation (both Gymnasium envs): an action outside the action space raises
+ValueError naming the offending value: a wrong shape or type, a non-finite number, a
+continuous part outside [-1, 1], a discrete choice outside [0, n). The functional API
+(`Env.step`) never raises inside jit: it maps a non-finite action to the emergency action
+for safety and flags it in info["invalid_action"] (and clamps through sigma_pwl).
 """
 
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import jax
@@ -27,7 +35,7 @@ from optdrive.options.hierarchy import MODES
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
-__all__ = ["HighwayEnv", "MODES"]
+__all__ = ["HighwayEnv", "MODES", "check_action", "pieces"]
 
 ACTION_SPACES = {
     "continuous": lambda: spaces.Box(-1.0, 1.0, (2,), np.float32),
@@ -35,26 +43,61 @@ ACTION_SPACES = {
     "combined": lambda: spaces.Discrete(16),
     "hybrid": lambda: spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
 }
+_N_CHOICES = {"options": 6, "combined": 16}
 
-_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Any]] = {}
-_COMPILED_LOCK = threading.Lock()
+# (name, shape, dtype, lo, hi): where an output lies in a packed float32 vector
+Layout = list[tuple[str, tuple[int, ...], np.dtype, int, int]]
 
 
-def _compiled(env: Env, mode: str = "continuous"):
-    """(reset_fn, step_fn, layout) jitted for env.config, cached at module level.
+class Pieces(NamedTuple):
+    """The pure functions both Gymnasium envs jit, for one (SimConfig, mode).
 
-    reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state, action, params) -> (state', packed); the step's key is
-    fold_in(episode key, t), so no key is carried back to Python (wrapping one costs more
-    than the step's arithmetic).
-    packed is one float32 vector holding obs, reward, terminated, truncated and the info
-    entries (`layout` says where): one device-to-host transfer per step instead of ~30.
-    Params are always passed explicitly, so the cached closure's defaults never matter.
+    reset(key, params) -> (obs (obs_size,), state, info): info holds bounds (4,), speed
+        (m/s), lane, t and, outside the continuous mode, action_mask (n,).
+    outputs(key, state, action, params) -> (state', out): one step without auto-reset;
+        the step's key is fold_in(episode key, t), so no key is carried back to Python
+        (wrapping one costs more than the step's arithmetic). out holds obs, reward,
+        terminated, truncated, the simulator's and hierarchy's info and the extras above.
+    layout / reset_layout: where out / {"obs", **reset info} lie in a packed vector.
     """
+
+    reset: Any
+    outputs: Any
+    layout: Layout
+    reset_layout: Layout
+
+
+def _layout_of(shapes: dict) -> Layout:
+    layout, start = [], 0
+    for k, v in shapes.items():
+        if k == "final_obs":
+            continue
+        size = int(np.prod(v.shape, dtype=np.int64))
+        layout.append((k, tuple(v.shape), np.dtype(v.dtype), start, start + size))
+        start += size
+    return layout
+
+
+def pack(out: dict, layout: Layout) -> jnp.ndarray:
+    """The entries of `out` named in `layout` as one float32 vector (layout's size,).
+
+    Exact for bools and for integers below 2^24 (step counts, lanes, option ids), so one
+    device-to-host transfer per step carries everything instead of ~30."""
+    return jnp.concatenate([jnp.ravel(out[name]).astype(jnp.float32) for name, *_ in layout])
+
+
+_PIECES: dict[tuple[SimConfig, str], Pieces] = {}
+_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Layout]] = {}
+_COMPILED_LOCK = threading.RLock()
+
+
+def pieces(env: Env, mode: str = "continuous") -> Pieces:
+    """The pure reset/step functions of `mode` over `env` (cached per SimConfig and mode).
+    Params are always passed explicitly, so the cached closure's defaults never matter."""
     with _COMPILED_LOCK:
-        fns = _COMPILED.get((env.config, mode))
-        if fns is not None:
-            return fns
+        found = _PIECES.get((env.config, mode))
+        if found is not None:
+            return found
         if mode == "continuous":
             driver, sim_of, action0 = env, (lambda s: s), jnp.zeros(2)
         else:
@@ -79,37 +122,75 @@ def _compiled(env: Env, mode: str = "continuous"):
             sub = jax.random.fold_in(key, sim_of(state).t)
             obs, new, r, term, trunc, info = driver.step_env(sub, state, action, params)
             out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
-            return key, new, {**out, **info, **extras(new)}
+            return new, {**out, **info, **extras(new)}
 
-        def step_fn(key, state, action, params):
-            _, new, out = outputs(key, state, action, params)
-            flat = [jnp.ravel(out[entry[0]]).astype(jnp.float32) for entry in layout]
-            return new, jnp.concatenate(flat)
+        key0, p0 = jax.random.key(0), env.default_params
+        obs0, state0, info0 = jax.eval_shape(reset_fn, key0, p0)
+        shapes = jax.eval_shape(outputs, key0, state0, action0, p0)[1]
+        found = Pieces(reset_fn, outputs, _layout_of(shapes), _layout_of({"obs": obs0, **info0}))
+        _PIECES[(env.config, mode)] = found
+        return found
 
-        _, state0 = jax.eval_shape(driver.reset, jax.random.key(0), env.default_params)
-        shapes = jax.eval_shape(outputs, jax.random.key(0), state0, action0, env.default_params)[2]
-        layout, start = [], 0
-        for k, v in shapes.items():
-            if k == "final_obs":
-                continue
-            size = int(np.prod(v.shape, dtype=np.int64))
-            layout.append((k, v.shape, np.dtype(v.dtype), start, start + size))
-            start += size
+
+def _compiled(env: Env, mode: str = "continuous"):
+    """(reset_fn, step_fn, layout, state_def) of the single env, jitted, cached per
+    SimConfig and mode.
+
+    reset_fn(key, params) -> (obs, state, info)
+    step_fn(key, state leaves, action, params leaves) -> (state' leaves, packed (layout's
+    size,) float32). State and params travel as flat tuples of arrays (state_def and
+    EnvParams' treedef rebuild them inside): jit flattens a tuple in C++, while each
+    dataclass node (EnvParams, SimState, HierState, OptionStatus) is a call back into
+    Python on every step.
+    """
+    with _COMPILED_LOCK:
+        fns = _COMPILED.get((env.config, mode))
+        if fns is not None:
+            return fns
+        pc = pieces(env, mode)
+        state0 = jax.eval_shape(pc.reset, jax.random.key(0), env.default_params)[1]
+        state_def = jax.tree_util.tree_structure(state0)
+        params_def = jax.tree_util.tree_structure(env.default_params)
+
+        def step_fn(key, leaves, action, p_leaves):
+            state, params = state_def.unflatten(leaves), params_def.unflatten(p_leaves)
+            new, out = pc.outputs(key, state, action, params)
+            return tuple(jax.tree_util.tree_leaves(new)), pack(out, pc.layout)
+
         # the state is donated: each step replaces it, so its buffers are reused in place
-        fns = (jax.jit(reset_fn), jax.jit(step_fn, donate_argnums=1), layout)
+        fns = (jax.jit(pc.reset), jax.jit(step_fn, donate_argnums=1), pc.layout, state_def)
         _COMPILED[(env.config, mode)] = fns
         return fns
 
 
-def _unpack(packed: np.ndarray, layout) -> dict:
-    """The host-side inverse of step_fn's packing: name -> Python scalar or NumPy array."""
+def _unpack(packed: np.ndarray, layout: Layout) -> dict:
+    """The host-side inverse of `pack`: name -> Python scalar or NumPy array.
+
+    One `tolist()` turns every scalar at once (numpy's per-element `.item()` cost ~1 us
+    each)."""
+    values = packed.tolist()
     out = {}
     for name, shape, dtype, lo, hi in layout:
         if shape == ():
-            out[name] = dtype.type(packed[lo]).item()
+            out[name] = _PY_SCALAR[dtype.kind](values[lo])
         else:
             out[name] = packed[lo:hi].reshape(shape).astype(dtype)
     return out
+
+
+_PY_SCALAR = {"b": bool, "i": int, "u": int, "f": float}
+
+
+def unpack_batch(packed: np.ndarray, layout: Layout) -> dict:
+    """`_unpack` over a batch: packed (B, size) -> name -> NumPy array (B, *shape).
+
+    float32 entries are views into `packed` (no copy; the caller hands out a fresh packed
+    array every step), the others converted copies."""
+    b = packed.shape[0]
+    return {
+        name: packed[:, lo:hi].reshape((b, *shape)).astype(dtype, copy=False)
+        for name, shape, dtype, lo, hi in layout
+    }
 
 
 def _to_host_info(info: dict) -> dict:
@@ -119,6 +200,82 @@ def _to_host_info(info: dict) -> dict:
         a = np.asarray(v)
         out[k] = a.item() if a.ndim == 0 else a
     return out
+
+
+# ---- action validation (shared by HighwayEnv and HighwayVectorEnv) ---------------------------
+def check_action(mode: str, action, batch: int | None = None):
+    """Validate one Gymnasium action (batch None) or a batch of `batch` actions.
+
+    Returns NumPy arrays as the jitted step takes them (leading axis B for a batch):
+    continuous float32 (2,); options / combined int32 (); hybrid (float32 (), int32 ()).
+    Raises ValueError naming the offending value (and env index) for anything outside the
+    action space: wrong shape or type, non-finite, continuous part outside [-1, 1],
+    discrete choice outside [0, n).
+    """
+    lead = () if batch is None else (batch,)
+    if mode in _N_CHOICES:
+        return _check_choice(action, lead, _N_CHOICES[mode], "action")
+    if mode == "hybrid":
+        if not isinstance(action, tuple | list) or len(action) != 2:
+            raise ValueError(
+                f"action={action!r}: expected (Delta-v array {lead + (1,)} in [-1, 1], "
+                f"lateral option int{' array ' + str(lead) if lead else ''} in [0, 4))"
+            )
+        x = _check_box(action[0], lead + (1,), "action[0] (normalised Delta-v)")
+        return x[..., 0], _check_choice(action[1], lead, 4, "action[1] (lateral option)")
+    if mode != "continuous":
+        raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+    return _check_box(action, lead + (2,), "action (Delta-v, Delta-d)")
+
+
+def _where(bad: np.ndarray, lead: tuple) -> tuple[str, Any]:
+    """(' of env i' or '', index of the first offending env / action) for an error."""
+    if not lead:
+        return "", ()
+    i = int(np.argmax(bad.reshape(lead[0], -1).any(-1)))
+    return f" of env {i}", i
+
+
+def _check_choice(action, lead: tuple, n: int, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}={action!r}: not an integer choice ({e})") from e
+    if a.shape != lead or not np.issubdtype(a.dtype, np.integer):
+        kind = f"integers of shape {lead}" if lead else "an integer"
+        raise ValueError(f"{what}={action!r}: must be {kind} in [0, {n})")
+    bad = (a < 0) | (a >= n)
+    if bad.any():
+        env, i = _where(bad, lead)
+        raise ValueError(f"{what}{env}={a[i]!r}: must be an integer in [0, {n})")
+    return a.astype(np.int32)
+
+
+def _check_box(action, shape: tuple, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(action, dtype=np.float32)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}={action!r}: not convertible to a float32 array ({e})") from e
+    if a.shape != shape:
+        raise ValueError(f"{what}: expected shape {shape}, got shape {a.shape}: {action!r}")
+    inside = np.abs(a) <= 1.0  # False for NaN too: one pass in the common case
+    if not inside.all():
+        lead = shape[:-1]
+        finite = np.isfinite(a)
+        env, i = _where(~finite if not finite.all() else ~inside, lead)
+        row = a[i].tolist()
+        if not finite.all():
+            raise ValueError(f"{what}{env}: must be finite, got {row}")
+        raise ValueError(f"{what}{env}={row}: outside the action space [-1, 1]")
+    return a
+
+
+def render_sim(env: Env, sim, params, size, width_m: float, reward: float | None):
+    """rgb_array frame (H, W, 3) uint8 of one SimState `sim` (see viz.render.render_frame)."""
+    from optdrive.viz.render import render_frame
+
+    info = None if reward is None else {"reward": reward}
+    return render_frame(env, sim, params, width_m=width_m, size=size, info=info)
 
 
 class HighwayEnv(gymnasium.Env):
@@ -134,7 +291,8 @@ class HighwayEnv(gymnasium.Env):
         **config_fields: SimConfig fields, e.g. n_vehicles=30, road="hwsim".
 
     Observation: (obs_size,) float32, normalised to about [-1, 1] but not bounded, so the
-    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32). Reward: float in [-1, 1].
+    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32) (other modes: ACTION_SPACES);
+    anything outside the space raises ValueError (`check_action`). Reward: float in [-1, 1].
     terminated: the ego collided; truncated: params.max_steps steps were taken.
     Info: the simulator's info (penalties p_f, p_v, p_c, p_r, collision, dv, dd, bounds, ...)
     plus speed, lane and t, as Python scalars and NumPy arrays.
@@ -166,9 +324,9 @@ class HighwayEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.mode = mode
         self._env = self._make_sim(scenario, config, params, config_fields)
-        self._reset_fn, self._step_fn, self._layout = _compiled(self._env, mode)
-        # params as device arrays once: no per-step conversion of ~60 Python scalars
-        self._params = jax.device_put(self._env.default_params)
+        fns = _compiled(self._env, mode)
+        self._reset_fn, self._step_fn, self._layout, self._state_def = fns
+        self._set_params(self._env.default_params)
         dt = self._env.config.dt
         if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
             self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
@@ -177,7 +335,7 @@ class HighwayEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
         self.action_space = ACTION_SPACES[mode]()
         self._mask = None
-        self._state = None
+        self._leaves = None  # the state's arrays (see _compiled)
         self._key = None
         self._last_reward: float | None = None
 
@@ -217,7 +375,12 @@ class HighwayEnv(gymnasium.Env):
     def state(self):
         """The current state (device arrays; a HierState outside the continuous mode), None
         before the first reset. It is donated to the next step: do not keep it across steps."""
-        return self._state
+        return None if self._leaves is None else self._state_def.unflatten(self._leaves)
+
+    def _set_params(self, params: EnvParams) -> None:
+        # device arrays once: no per-step conversion of ~45 Python scalars
+        self._params = jax.device_put(params)
+        self._p_leaves = tuple(jax.tree_util.tree_leaves(self._params))
 
     # ---- API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -228,11 +391,12 @@ class HighwayEnv(gymnasium.Env):
         super().reset(seed=seed)
         if options and "params" in options:
             Env(self._env.config, options["params"])  # validates; raises ValueError
-            self._params = jax.device_put(options["params"])
+            self._set_params(options["params"])
         words = self.np_random.integers(0, 2**32, size=(2, 2), dtype=np.uint32)
         k_reset = jax.random.wrap_key_data(jnp.asarray(words[0]), impl="threefry2x32")
         self._key = jax.random.wrap_key_data(jnp.asarray(words[1]), impl="threefry2x32")
-        obs, self._state, info = self._reset_fn(k_reset, self._params)
+        obs, state, info = self._reset_fn(k_reset, self._params)
+        self._leaves = tuple(jax.tree_util.tree_leaves(state))
         self._last_reward = None
         obs, info = jax.device_get((obs, info))
         info = _to_host_info(info)
@@ -240,10 +404,10 @@ class HighwayEnv(gymnasium.Env):
         return np.asarray(obs, np.float32), info
 
     def step(self, action):
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
-        a = self._check_action(action)
-        self._state, packed = self._step_fn(self._key, self._state, a, self._params)
+        a = check_action(self.mode, action)
+        self._leaves, packed = self._step_fn(self._key, self._leaves, a, self._p_leaves)
         info = _unpack(np.asarray(packed), self._layout)
         self._mask = info.get("action_mask")
         obs = np.asarray(info.pop("obs"), np.float32)
@@ -256,45 +420,11 @@ class HighwayEnv(gymnasium.Env):
 
         options (6,), combined (16,), hybrid (4,) lateral options; continuous: (1,) True.
         """
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.action_masks: call reset() first")
         if self._mask is None:
             return np.ones(1, bool)
         return np.asarray(self._mask, bool)
-
-    def _check_action(self, action):
-        if self.mode in ("options", "combined"):
-            n = self.action_space.n
-            try:
-                a = np.asarray(action)
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"action={action!r}: not an integer choice ({e})") from e
-            if a.shape != () or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < n:
-                raise ValueError(f"action={action!r}: must be an integer in [0, {n}) ({self.mode})")
-            return np.int32(a)
-        if self.mode == "hybrid":
-            if not isinstance(action, tuple | list) or len(action) != 2:
-                raise ValueError(
-                    f"action={action!r}: expected (dv array (1,), lateral int in [0, 4))"
-                )
-            x = self._check_box(action[0], (1,), "action[0] (normalised Delta-v)")
-            o = np.asarray(action[1])
-            if o.shape != () or not np.issubdtype(o.dtype, np.integer) or not 0 <= int(o) < 4:
-                raise ValueError(f"action[1]={action[1]!r}: must be an integer in [0, 4)")
-            return (np.float32(x[0]), np.int32(o))
-        return self._check_box(action, (2,), "action (Delta-v, Delta-d in [-1, 1])")
-
-    @staticmethod
-    def _check_box(action, shape, what) -> np.ndarray:
-        try:
-            a = np.asarray(action, dtype=np.float32)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"action={action!r}: not convertible to a float32 array ({e})") from e
-        if a.shape != shape:
-            raise ValueError(f"{what}: expected shape {shape}, got shape {a.shape}: {action!r}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: must be finite, got {a.tolist()} (shape {a.shape})")
-        return a
 
     def render(self):
         if self.render_mode is None:
@@ -302,21 +432,13 @@ class HighwayEnv(gymnasium.Env):
                 "HighwayEnv.render: no render_mode was set; pass render_mode='rgb_array'"
             )
             return None
-        if self._state is None:
+        if self._leaves is None:
             raise RuntimeError("HighwayEnv.render: call reset() before render()")
-        from optdrive.viz.render import render_frame
-
-        info = None if self._last_reward is None else {"reward": self._last_reward}
-        sim = self._state if self.mode == "continuous" else self._state.sim
-        return render_frame(
-            self._env,
-            sim,
-            self._params,
-            width_m=self.render_width_m,
-            size=self.render_size,
-            info=info,
+        sim = self.state if self.mode == "continuous" else self.state.sim
+        return render_sim(
+            self._env, sim, self._params, self.render_size, self.render_width_m, self._last_reward
         )
 
     def close(self):
-        self._state = None
+        self._leaves = None
         self._key = None
