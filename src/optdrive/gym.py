@@ -31,19 +31,29 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from optdrive.options.hierarchy import MODES
+from optdrive.options.modes import MODES, get_mode
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
 __all__ = ["HighwayEnv", "MODES", "check_action", "pieces"]
 
-ACTION_SPACES = {
-    "continuous": lambda: spaces.Box(-1.0, 1.0, (2,), np.float32),
-    "options": lambda: spaces.Discrete(6),
-    "combined": lambda: spaces.Discrete(16),
-    "hybrid": lambda: spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
-}
-_N_CHOICES = {"options": 6, "combined": 16}
+
+def action_space(mode: str) -> spaces.Space:
+    """Gymnasium's action space of `mode`, from its registry entry (options.modes):
+    Box(-1, 1, (C,)) for the continuous parts, Discrete(n) for the choice, a Tuple of both
+    where a mode has both (hybrid)."""
+    m = get_mode(mode)
+    box = spaces.Box(-1.0, 1.0, (m.cont_dim,), np.float32)
+    if not m.discrete:
+        return box
+    if m.cont_dim == 0:
+        return spaces.Discrete(m.n_choices)
+    return spaces.Tuple((box, spaces.Discrete(m.n_choices)))
+
+
+ACTION_SPACES = {name: (lambda name=name: action_space(name)) for name in MODES}
+_N_CHOICES = {k: m.n_choices for k, m in MODES.items() if m.discrete and m.cont_dim == 0}
+_N_HYBRID = MODES["hybrid"].n_choices
 
 # (name, shape, dtype, lo, hi): where an output lies in a packed float32 vector
 Layout = list[tuple[str, tuple[int, ...], np.dtype, int, int]]
@@ -219,12 +229,12 @@ def check_action(mode: str, action, batch: int | None = None):
         if not isinstance(action, tuple | list) or len(action) != 2:
             raise ValueError(
                 f"action={action!r}: expected (Delta-v array {lead + (1,)} in [-1, 1], "
-                f"lateral option int{' array ' + str(lead) if lead else ''} in [0, 4))"
+                f"lateral option int{' array ' + str(lead) if lead else ''} in [0, {_N_HYBRID}))"
             )
         x = _check_box(action[0], lead + (1,), "action[0] (normalised Delta-v)")
-        return x[..., 0], _check_choice(action[1], lead, 4, "action[1] (lateral option)")
+        return x[..., 0], _check_choice(action[1], lead, _N_HYBRID, "action[1] (lateral option)")
     if mode != "continuous":
-        raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+        raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
     return _check_box(action, lead + (2,), "action (Delta-v, Delta-d)")
 
 
@@ -320,7 +330,7 @@ class HighwayEnv(gymnasium.Env):
                 f"{self.metadata['render_modes']}"
             )
         if mode not in MODES:
-            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+            raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
         self.render_mode = render_mode
         self.mode = mode
         self._env = self._make_sim(scenario, config, params, config_fields)

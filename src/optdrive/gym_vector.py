@@ -42,7 +42,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from optdrive.gym import ACTION_SPACES, HighwayEnv, check_action, pack, pieces, render_sim
 from optdrive.gym import unpack_batch as _unpack_batch
-from optdrive.options.hierarchy import MODES, mask_size
+from optdrive.options.modes import MODES
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
@@ -190,7 +190,7 @@ class HighwayVectorEnv(VectorEnv):
                 f"{self.metadata['render_modes']}"
             )
         if mode not in MODES:
-            raise ValueError(f"mode={mode!r}: must be one of {MODES}")
+            raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
         self.num_envs = int(num_envs)
         self.render_mode, self.mode = render_mode, mode
         self.render_env = render_env
@@ -303,7 +303,7 @@ class HighwayVectorEnv(VectorEnv):
         if self._state is None:
             raise RuntimeError("HighwayVectorEnv.action_masks: call reset() first")
         if self._mask is None:
-            return np.ones((self.num_envs, mask_size(self.mode)), bool)
+            return np.ones((self.num_envs, MODES[self.mode].n_choices), bool)
         return self._mask.copy()
 
     def render(self):
