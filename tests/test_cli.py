@@ -48,10 +48,10 @@ def test_only_the_sim_bench_asks_for_a_device_per_core(bench, many, monkeypatch)
     import optdrive.cli as cli
 
     seen = []
-    monkeypatch.delenv("XLA_FLAGS", raising=False)
-    monkeypatch.setattr(cli, "_bench", lambda argv: seen.append(os.environ.get("XLA_FLAGS", "")))
+    monkeypatch.setattr(cli.runtime, "configure", lambda **kw: seen.append(kw["host_devices"]))
+    monkeypatch.setattr(cli, "_bench", lambda argv: seen.append("ran"))
     main(["bench", bench])
-    assert seen and ("--xla_force_host_platform_device_count" in seen[0]) == many
+    assert seen == [os.cpu_count() if many else None, "ran"]
 
 
 TINY_TRAIN = [

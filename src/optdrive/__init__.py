@@ -1,8 +1,8 @@
 """optdrive: safe highway driving with hierarchical RL over hybrid options, in JAX."""
 
-from optdrive import _xla
+from optdrive.runtime import xla as _xla
 
-_xla.tune_cpu()  # before anything here starts JAX's backend (see optdrive._xla)
+_xla.tune_cpu()  # before anything here can start JAX's backend (see optdrive.runtime.xla)
 
 from optdrive.sim import Env, EnvParams, SimConfig, SimState, make  # noqa: E402
 

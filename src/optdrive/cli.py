@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,8 +17,9 @@ from typing import Literal
 import tyro
 import tyro.conf
 
-from optdrive import _xla
-from optdrive.experiments.config import Overrides  # no JAX backend starts on import
+from optdrive import runtime
+from optdrive.experiments.config import Overrides
+from optdrive.runtime.process import Interrupt
 from optdrive.train.config import TrainConfig
 
 
@@ -261,7 +263,6 @@ def reproduce(cmd: Reproduce) -> dict:
 
 
 def _bench(argv: list[str]) -> None:
-    # imported here, after _use_all_cores: nothing may start the JAX backend before
     from optdrive.bench.safety import SafetyBench, run_safety_bench
     from optdrive.bench.sim import SimBench, run_sim_bench
     from optdrive.bench.train import TrainBench, run_train_bench
@@ -278,14 +279,24 @@ def _bench(argv: list[str]) -> None:
     run(tyro.cli(cls, args=argv[1:], prog=f"optdrive bench {argv[0]}"))
 
 
-def _use_all_cores() -> None:
-    """Expose one XLA host device per CPU core (before JAX starts its backend).
+def _host_devices(cmd: str, rest: list[str]) -> int | None:
+    """One XLA host device per CPU core for `bench sim` alone, which splits its batch over
+    them: the training program runs ~15 % slower on one pinned core when the host has
+    several devices (measured side by side on the two cores)."""
+    return (os.cpu_count() or 1) if cmd == "bench" and rest[:1] == ["sim"] else None
 
-    For `bench sim` alone: the training program runs ~15 % slower on one pinned core
-    when the host has several devices (measured side by side on the two cores)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    count = os.cpu_count() or 1
-    os.environ["XLA_FLAGS"] = _xla.with_flag(flags, "--xla_force_host_platform_device_count", count)
+
+def _interrupted(cmd: str, rest: list[str]) -> str:
+    """The one line a Ctrl-C prints: what is kept and the command that resumes."""
+    if cmd == "reproduce":
+        again = shlex.join(["optdrive", "reproduce", *rest])
+        kept = "finished units and checkpoints are kept"
+        return f"optdrive reproduce: interrupted; {kept}; resume with: {again}"
+    if cmd == "train":
+        out = _out_arg(rest) or Train().out
+        again = shlex.join(["optdrive", "train", "--out", str(out), "--resume"])
+        return f"optdrive train: interrupted; the last checkpoint is kept; resume with: {again}"
+    return f"optdrive {cmd}: interrupted"
 
 
 COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
@@ -297,30 +308,34 @@ def main(argv: list[str] | None = None) -> None:
         print(f"usage: optdrive {{{','.join(COMMANDS)}}} [options]   (optdrive CMD --help)")
         raise SystemExit(0 if argv else 2)
     cmd, rest = argv[0], argv[1:]
-    try:
-        if cmd == "bench":
-            if rest[:1] == ["sim"]:  # only the sim bench splits its batch over devices
-                _use_all_cores()
-            _bench(rest)
-        elif cmd == "render":
-            render(tyro.cli(Render, args=rest, prog="optdrive render"))
-        elif cmd == "train":
-            train(rest)
-        elif cmd == "reproduce":
-            reproduce(
-                tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
-            )
-        elif cmd == "evaluate":
-            evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
-        else:
-            print(
-                f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}",
-                file=sys.stderr,
-            )
-            raise SystemExit(2)
-    except ValueError as e:  # bad input: one clear line, no traceback
-        print(f"optdrive {cmd}: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+    with Interrupt(_interrupted(cmd, rest)) as interrupt:
+        try:
+            runtime.configure(host_devices=_host_devices(cmd, rest))
+            _run(cmd, rest)
+        except ValueError as e:  # bad input: one clear line, no traceback
+            print(f"optdrive {cmd}: error: {e}", file=sys.stderr)
+            raise SystemExit(2) from None
+        except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (workers are stopped)
+            interrupt.say()
+            raise SystemExit(interrupt.CODE) from None
+
+
+def _run(cmd: str, rest: list[str]) -> None:
+    if cmd == "bench":
+        _bench(rest)
+    elif cmd == "render":
+        render(tyro.cli(Render, args=rest, prog="optdrive render"))
+    elif cmd == "train":
+        train(rest)
+    elif cmd == "reproduce":
+        reproduce(
+            tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
+        )
+    elif cmd == "evaluate":
+        evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
+    else:
+        print(f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}", file=sys.stderr)
+        raise SystemExit(2)
 
 
 if __name__ == "__main__":

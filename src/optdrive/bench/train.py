@@ -286,7 +286,7 @@ def run_train_bench(cmd: TrainBench) -> dict:
         "bench": "train",
         "cores": pinned,
         "backend": jax.default_backend(),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),  # optdrive._xla's tuning included
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),  # optdrive.runtime.xla tuning included
         "buffer_size": cmd.buffer_size,
         "mode": "paired" if cmd.paired else ("rounds" if cmd.setup == "all" else "single"),
         "results": rows,

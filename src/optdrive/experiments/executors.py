@@ -19,17 +19,17 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import os
 
-from optdrive import _xla
+from optdrive import runtime
+from optdrive.runtime.process import die_with_parent
 
-# one XLA thread per worker: a unit is the same computation wherever it runs. (Flags only:
-# XLA ignores everything after a token that is not a flag, such as a bare name=value.)
-WORKER_ENV = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
 EXECUTORS = ("local", "ray", "inline")
+TERMINATE_S = 3.0  # how long stopped workers get to exit before they are killed
 
 
-def _init_worker(cores) -> None:
-    os.environ.update(WORKER_ENV)
-    _xla.tune_cpu()  # WORKER_ENV replaced the XLA_FLAGS that importing optdrive tuned
+def _init_worker(cores, parent: int | None = None) -> None:
+    if parent is not None:
+        die_with_parent(parent)
+    runtime.configure(single_thread=True)  # before the worker's first JAX computation
     core = cores.get()
     if core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {core})
@@ -44,8 +44,9 @@ class LocalExecutor:
         for i in range(n):
             cores.put(avail[i % len(avail)] if avail else None)
         self.workers = n
+        self._others = {p.pid for p in mp.active_children()}  # not ours to stop
         self.pool = cf.ProcessPoolExecutor(
-            n, mp_context=ctx, initializer=_init_worker, initargs=(cores,)
+            n, mp_context=ctx, initializer=_init_worker, initargs=(cores, os.getpid())
         )
 
     def submit(self, fn, *args):
@@ -60,6 +61,19 @@ class LocalExecutor:
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def terminate(self):
+        """Stop now (Ctrl-C): cancel the queued units and end the running ones' workers;
+        what they wrote (checkpoints, finished units) stays."""
+        procs = [p for p in mp.active_children() if p.pid not in self._others]
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(TERMINATE_S)
+            if p.is_alive():
+                p.kill()
+                p.join()
 
 
 class RayExecutor:
@@ -78,26 +92,40 @@ class RayExecutor:
                 **kw,
                 include_dashboard=False,
                 log_to_driver=False,
-                runtime_env={"env_vars": WORKER_ENV},
+                runtime_env={"env_vars": runtime.worker_env()},
             )
         self._remote = {}
+        self._refs = set()
 
     def submit(self, fn, *args):
         remote = self._remote.get(fn)
         if remote is None:
             remote = self._remote[fn] = self.ray.remote(num_cpus=1, max_retries=0)(fn)
-        return remote.remote(*args)
+        ref = remote.remote(*args)
+        self._refs.add(ref)
+        return ref
 
     def wait(self, handles):
         done, pending = self.ray.wait(list(handles), num_returns=1)
         return done, pending
 
     def result(self, handle):
+        self._refs.discard(handle)
         return self.ray.get(handle)
 
     def close(self):
         if self.started:
             self.ray.shutdown()
+
+    def terminate(self):
+        """Stop now (Ctrl-C): cancel every unfinished task (force: kill its worker)."""
+        for ref in self._refs:
+            try:
+                self.ray.cancel(ref, force=True)
+            except Exception:  # finished meanwhile, or the cluster is gone: nothing to stop
+                pass
+        self._refs.clear()
+        self.close()
 
 
 class _Done:
@@ -123,6 +151,9 @@ class InlineExecutor:
         return handle.value
 
     def close(self):
+        pass
+
+    def terminate(self):
         pass
 
 

@@ -42,22 +42,14 @@ def run_dir(out: Path, setup: str, g: int) -> Path:
     return Path(out) / TRAIN_DIR / f"{setup}-g{g}"
 
 
-def use_compile_cache(path: str | None) -> None:
-    """Keep compiled XLA programs in `path` (shared by all workers and later runs)."""
-    if path:
-        import jax
-
-        jax.config.update("jax_compilation_cache_dir", str(path))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-
-
 def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None) -> dict:
     """Run `unit` of the sweep (given as its dict) into the folder `out`; returns its result.
 
     compile_cache: a folder for JAX's persistent compilation cache (None: none)."""
-    from optdrive.train.checkpoint import atomic_write_text
+    from optdrive import runtime
+    from optdrive.runtime.files import atomic_write_text
 
-    use_compile_cache(compile_cache)
+    runtime.configure(compile_cache=compile_cache)
     out, sw = Path(out), Sweep.from_dict(sweep)
     t0 = time.perf_counter()
     if unit.kind == "train":
@@ -101,7 +93,7 @@ def select(out: Path, sw: Sweep, setup: str) -> dict:
 def _save_traces(path: Path, traces: dict) -> None:
     import numpy as np
 
-    from optdrive.atomic import atomic_path
+    from optdrive.runtime.files import atomic_path
 
     path.parent.mkdir(parents=True, exist_ok=True)
     flat = {f"{part}/{k}": v for part, tr in traces.items() for k, v in tr.items()}

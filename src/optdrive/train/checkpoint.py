@@ -9,14 +9,15 @@ dtype; any mismatch is a ValueError naming the file and the leaf.
 from __future__ import annotations
 
 import json
-import os
 import zipfile
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from optdrive.atomic import atomic_path
+from optdrive.runtime.files import atomic_write_text, write_synced
+
+__all__ = ["CheckpointError", "atomic_write_text", "load", "save"]
 
 
 class CheckpointError(ValueError):
@@ -28,23 +29,11 @@ def _keyed_leaves(tree) -> dict:
     return {jax.tree_util.keystr(path): leaf for path, leaf in flat}
 
 
-def _write_synced(path: Path, write) -> None:
-    """write(file object) into `path` atomically, flushed to disk before the rename."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    _write_synced(path, lambda f: f.write(text.encode()))
-
-
 def save(path: Path, tree, meta: dict | None = None) -> None:
     """Write `tree` (and a JSON-able `meta` dict) to `path` (.npz) atomically."""
     arrays = {k: np.asarray(v) for k, v in _keyed_leaves(tree).items()}
     arrays["__meta__"] = np.frombuffer(json.dumps(meta or {}).encode(), np.uint8)
-    _write_synced(Path(path), lambda f: np.savez(f, **arrays))
+    write_synced(Path(path), lambda f: np.savez(f, **arrays))
 
 
 def load(path: Path, template):

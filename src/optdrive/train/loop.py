@@ -16,7 +16,6 @@ in place (a branch taken only when some seed collided: with the safety layer, ne
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Callable
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from optdrive import runtime
 from optdrive.agents import replay
 from optdrive.agents.base import LearnerState, make_learner
 from optdrive.agents.codec import Codec
@@ -324,7 +324,7 @@ class Trainer:
         return m
 
 
-@functools.lru_cache(maxsize=8)
+@runtime.cache(maxsize=8)
 def make_train(config: TrainConfig) -> Trainer:
     """The training program of `config`: call the result with a PRNG key to train.
 

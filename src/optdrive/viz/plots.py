@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from optdrive.atomic import atomic_path
+from optdrive.runtime.files import atomic_path
 
 COLORS = {
     "continuous": "tab:blue",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from optdrive.atomic import atomic_path
+from optdrive.runtime.files import atomic_path
 
 __all__ = ["VIDEO_EXTENSIONS", "check_video_path", "write_video"]
 

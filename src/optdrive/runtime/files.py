@@ -31,3 +31,15 @@ def atomic_path(path, suffix: str = ""):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_synced(path, write) -> None:
+    """write(file object) into `path` atomically, flushed to disk before the rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def atomic_write_text(path, text: str) -> None:
+    write_synced(path, lambda f: f.write(text.encode()))

@@ -1,4 +1,4 @@
-"""XLA:CPU code generation tuned for optdrive's programs: one LLVM option, set on import.
+"""XLA:CPU code generation tuned for optdrive's programs, and whether JAX's backend started.
 
 XLA:CPU emits an elementwise fusion as nested loops over the output's dimensions and
 leaves the innermost loop to LLVM. LLVM fully unrolls an innermost loop of a few dozen
@@ -11,10 +11,17 @@ the LLVM IR of the training program). `-unroll-full-max-count=8` keeps loops of 
 6-13 % faster for every setup (two processes at once, one per core, swapped); values
 change at rounding level only (reductions may be vectorised in another order).
 
-XLA reads XLA_FLAGS when JAX starts its CPU backend, so the option is added to the
-environment when optdrive is imported; imported after the backend started, optdrive warns
-that it cannot apply it. It is left out where XLA_FLAGS already passes LLVM options
-(`--xla_backend_extra_options`) or OPTDRIVE_XLA_TUNING=0.
+XLA reads XLA_FLAGS when JAX starts its CPU backend, so `import optdrive` adds the option
+to the environment (the earliest point optdrive runs; it is a plain speed-up, so library
+users get it too); imported after the backend started, optdrive warns that it cannot apply
+it. It is left out where XLA_FLAGS already passes LLVM options (`--xla_backend_extra_options`)
+or OPTDRIVE_XLA_TUNING=0.
+
+Whether the backend started: JAX has no public query (`backends_are_initialized` lives in
+jax._src; `jax.extend.backend.backends()` would start it). Its documented config options
+that "must be set before JAX is initialized" are validated, though: updating one to
+another value raises RuntimeError once a backend exists. `backend_started` updates such an
+option (the CPU topology timeout, which nothing here uses) and puts it back.
 """
 
 from __future__ import annotations
@@ -25,6 +32,9 @@ import warnings
 
 LLVM_OPTIONS = "-unroll-full-max-count=8"
 FLAG = "--xla_backend_extra_options"
+# flags only: XLA silently ignores every flag after a token that is not one (name=value)
+SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
+_PROBE = "jax_cpu_get_local_topology_timeout_minutes"
 
 
 def with_flag(flags: str, name: str, value) -> str:
@@ -41,16 +51,20 @@ def tuned_flags(flags: str) -> str:
     return with_flag(flags, FLAG, LLVM_OPTIONS)
 
 
+def tuning_on(environ=os.environ) -> bool:
+    return environ.get("OPTDRIVE_XLA_TUNING", "1") != "0"
+
+
 def tune_cpu(environ=os.environ) -> bool:
     """Add the option to environ['XLA_FLAGS'] unless opted out (OPTDRIVE_XLA_TUNING=0).
     Returns whether XLA_FLAGS now carries it. Warns if this process's environment was
     tuned after JAX's backend started: it then applies only to processes started from it."""
-    if environ.get("OPTDRIVE_XLA_TUNING", "1") == "0":
+    if not tuning_on(environ):
         return False
     flags = environ.get("XLA_FLAGS", "")
     environ["XLA_FLAGS"] = tuned_flags(flags)
     applied = f"{FLAG}={LLVM_OPTIONS}" in environ["XLA_FLAGS"]
-    if applied and FLAG not in flags and environ is os.environ and _backend_started():
+    if applied and FLAG not in flags and environ is os.environ and backend_started():
         warnings.warn(
             "optdrive was imported after JAX started its backend: the XLA:CPU tuning "
             f"({FLAG}={LLVM_OPTIONS}) applies only to processes started from now on; "
@@ -61,9 +75,16 @@ def tune_cpu(environ=os.environ) -> bool:
     return applied
 
 
-def _backend_started() -> bool:
-    if "jax" not in sys.modules:
+def backend_started() -> bool:
+    """Whether JAX started a backend in this process (public API only, see the docstring)."""
+    if "jax" not in sys.modules:  # no JAX, no backend; and importing it here starts nothing
         return False
-    from jax._src import xla_bridge
+    import jax
 
-    return xla_bridge.backends_are_initialized()
+    value = getattr(jax.config, _PROBE)
+    try:
+        jax.config.update(_PROBE, value + 1)
+    except RuntimeError:
+        return True
+    jax.config.update(_PROBE, value)
+    return False
