@@ -303,6 +303,7 @@ COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
 
 
 def main(argv: list[str] | None = None) -> None:
+    program = argv is None  # the `optdrive` program itself, not a caller in Python
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(f"usage: optdrive {{{','.join(COMMANDS)}}} [options]   (optdrive CMD --help)")
@@ -316,8 +317,9 @@ def main(argv: list[str] | None = None) -> None:
             print(f"optdrive {cmd}: error: {e}", file=sys.stderr)
             raise SystemExit(2) from None
         except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (workers are stopped)
-            interrupt.say()
-            raise SystemExit(interrupt.CODE) from None
+            # hard where XLA may still be computing here (not in a sweep's parent, whose
+            # worker pool would then leave its semaphores to the resource tracker's warning)
+            interrupt.exit(hard=program and runtime.backend_started())
 
 
 def _run(cmd: str, rest: list[str]) -> None:

@@ -9,17 +9,17 @@ import dataclasses
 import json
 import os
 import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from optdrive.experiments import budget_sweep, reproduce, run_units
 from optdrive.experiments.metrics import ema
 from optdrive.experiments.units import load_traces
+from tests.procs import popen, wait_until
 
 FIGURES = (
     "training_steps",
@@ -126,23 +126,39 @@ def _log(out: Path):
     return [json.loads(x) for x in (out / "units" / "log.jsonl").read_text().splitlines()]
 
 
-def test_a_killed_sweep_resumes_without_redoing_finished_units(tmp_path, cache):
+def _reproduce(out: Path, cache: str, *flags: str):
     # local workers run with the flags of the fixture's: their programs come from the cache
-    out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "optdrive.cli", "reproduce", "--budget", "tiny",
-           "--setups", "options", "--workers", "1", "--out", str(out),
-           "--compile-cache", cache]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    first = out / "units" / "train-options-g0.json"
-    deadline = time.time() + 300
-    while not first.exists():
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.time() < deadline, "the first unit did not finish"
-        time.sleep(0.1)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+           "--setups", "options", "--out", str(out), "--compile-cache", cache, *flags]  # fmt: skip
+    return popen(cmd, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+
+
+def _workers(proc) -> list[psutil.Process]:
+    return psutil.Process(proc.pid).children(recursive=True)
+
+
+@pytest.mark.slow
+def test_an_interrupted_sweep_stops_now_and_resumes_without_redoing_finished_units(tmp_path, cache):
+    """Ctrl-C: the sweep stops at once (the running unit is not waited for), its workers
+    end, it prints one line with the command that resumes, and exits with code 130."""
+    out = tmp_path / "killed"
+    proc, output = _reproduce(out, cache, "--workers", "1")
+    output.wait_for(r"done train-options-g0")  # the next unit is running now
+    workers = _workers(proc)
+    assert workers
+    proc.send_signal(signal.SIGINT)
+    assert output.finish() == 130, output.text()
+    err = output.stream("err")
+    assert err == [
+        "optdrive reproduce: interrupted; finished units and checkpoints are kept; resume "
+        f"with: optdrive reproduce --budget tiny --setups options --out {out} "
+        f"--compile-cache {cache} --workers 1"
+    ], output.text()
+    _, alive = psutil.wait_procs(workers, timeout=60)
+    assert not alive, alive
     done_before = {p.stem: p.stat().st_mtime_ns for p in (out / "units").glob("*.json")}
-    assert "train-options-g0" in done_before and len(done_before) < 3
+    # stopped, not waited for: the unit that was running did not finish
+    assert set(done_before) == {"train-options-g0"}, done_before
     assert not (out / "results.json").exists()
 
     data = reproduce(tiny(), out, executor="local", workers=1, compile_cache=cache, echo=quiet)
@@ -158,6 +174,21 @@ def test_a_killed_sweep_resumes_without_redoing_finished_units(tmp_path, cache):
     n_starts = sum(e["event"] == "start" for e in _log(out))
     run_units(tiny(), out, executor="inline", compile_cache=cache, echo=quiet)
     assert sum(e["event"] == "start" for e in _log(out)) == n_starts
+
+
+@pytest.mark.slow
+def test_the_workers_of_a_killed_sweep_die_with_it(tmp_path, cache):
+    """SIGKILL leaves the parent no chance to clean up: the workers end on their own."""
+    out = tmp_path / "sigkilled"
+    proc, output = _reproduce(out, cache, "--workers", "2")
+    output.wait_for(r"units done")
+    # both workers have started their units once each wrote its first file
+    wait_until(lambda: (out / "train" / "options-g0" / "config.json").exists(), "unit start")
+    workers = wait_until(lambda: _workers(proc), "workers")
+    proc.kill()
+    proc.wait()
+    _, alive = psutil.wait_procs(workers, timeout=60)
+    assert not alive, alive
 
 
 def test_resuming_another_sweep_is_refused_and_changes_nothing(local_sweep):

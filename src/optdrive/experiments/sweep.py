@@ -74,6 +74,7 @@ def run_units(
 
     ex = make_executor(executor, address, workers)
     running, spec = {}, sweep.to_dict()
+    stopped = False
     try:
         while todo or running:
             for u in [u for u in todo if ready(u)]:
@@ -88,8 +89,13 @@ def run_units(
                 results[u.name] = ex.result(h)
                 _log(out, {"event": "end", "unit": u.name, "pid": pid, "time": time.time()})
                 echo(f"  done {u.name} ({results[u.name]['unit_wall_s']:.0f} s)")
+    except KeyboardInterrupt:  # Ctrl-C: stop the running units now, not after they end
+        stopped = True
+        ex.terminate()
+        raise
     finally:
-        ex.close()
+        if not stopped:
+            ex.close()
     return results
 
 

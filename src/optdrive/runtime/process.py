@@ -20,6 +20,7 @@ import os
 import signal
 import sys
 import threading
+from typing import NoReturn
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 WATCH_S = 1.0  # how often the watchdog looks for the parent
@@ -65,6 +66,18 @@ class Interrupt:
             if not self._said:
                 self._said = True
                 print(self.message, file=sys.stderr, flush=True)
+
+    def exit(self, hard: bool) -> NoReturn:
+        """Print the line and end with code 130. hard (this is the program's process, not
+        a caller's): skip the interpreter's finalisation, which can crash (SIGSEGV) while
+        XLA still runs a computation dispatched before the Ctrl-C. Every finally block has
+        run by then (logs closed, workers stopped), and files are written atomically."""
+        self.say()
+        if hard:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(self.CODE)
+        raise SystemExit(self.CODE)
 
     def __enter__(self) -> Interrupt:
         if threading.current_thread() is not threading.main_thread():
