@@ -2,12 +2,14 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 
 import pytest
 
 from optdrive.cli import main
+from tests.procs import popen, wait_until
 
 
 def test_render_writes_gif_and_metrics(tmp_path, capsys):
@@ -24,6 +26,7 @@ def test_bad_input_is_one_clear_error(tmp_path, capsys):
     assert e.value.code == 2 and "steps=0" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a process of its own (30 s)
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
 def test_bench_sim_splits_the_batch_over_the_cores():
     """Regression: a module-level jnp array once started the JAX backend at import, before
@@ -62,6 +65,7 @@ TINY_TRAIN = [
 ]  # fmt: skip
 
 
+@pytest.mark.slow  # four commands, each compiling its programs (60 s)
 def test_train_evaluate_render_a_run(tmp_path, capsys):
     out = tmp_path / "run"
     main(["train", "--setup", "options", "--out", str(out), *TINY_TRAIN])
@@ -107,3 +111,29 @@ def test_reproduce_bad_input_names_the_field_and_writes_nothing(tmp_path, capsys
         main(["reproduce", "--budget", "tiny", "--out", str(out), *args])
     assert e.value.code == 2 and message in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.slow  # a training process of its own
+def test_ctrl_c_stops_training_with_one_line_and_the_resume_command(tmp_path, capsys):
+    """Ctrl-C mid-run: exit code 130, no traceback, one line naming the command that
+    resumes; the checkpoint stays and that command continues from it."""
+    out = tmp_path / "run"
+    args = [*TINY_TRAIN, "--checkpoint-every", "1"]
+    args[args.index("--episodes") + 1] = "1000"  # far more than it gets to
+    cmd = [sys.executable, "-m", "optdrive.cli", "train", "--setup", "options",
+           "--out", str(out), *args]  # fmt: skip
+    proc, output = popen(cmd, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    # training, past its first checkpoint (every episode here, as in the tiny budget)
+    wait_until(lambda: (out / "checkpoint.npz").exists(), "the first checkpoint")
+    proc.send_signal(signal.SIGINT)
+    assert output.finish() == 130, output.text()
+    again = f"optdrive train --out {out} --resume"
+    assert output.stream("err") == [
+        f"optdrive train: interrupted; the last checkpoint is kept; resume with: {again}"
+    ], output.text()
+    assert output.stream("out") == []
+    from optdrive.train.logs import read_csv
+
+    done = max(int(r["episode"]) for r in read_csv(out / "episodes.csv"))
+    main(["train", "--out", str(out), "--resume", "--episodes", str(done + 1), "--no-progress"])
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == done + 1

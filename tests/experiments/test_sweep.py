@@ -21,6 +21,8 @@ from optdrive.experiments.metrics import ema
 from optdrive.experiments.units import load_traces
 from tests.procs import popen, wait_until
 
+pytestmark = pytest.mark.slow  # whole sweeps, several processes: minutes
+
 FIGURES = (
     "training_steps",
     "training_wall",
@@ -137,7 +139,6 @@ def _workers(proc) -> list[psutil.Process]:
     return psutil.Process(proc.pid).children(recursive=True)
 
 
-@pytest.mark.slow
 def test_an_interrupted_sweep_stops_now_and_resumes_without_redoing_finished_units(tmp_path, cache):
     """Ctrl-C: the sweep stops at once (the running unit is not waited for), its workers
     end, it prints one line with the command that resumes, and exits with code 130."""
@@ -176,7 +177,6 @@ def test_an_interrupted_sweep_stops_now_and_resumes_without_redoing_finished_uni
     assert sum(e["event"] == "start" for e in _log(out)) == n_starts
 
 
-@pytest.mark.slow
 def test_the_workers_of_a_killed_sweep_die_with_it(tmp_path, cache):
     """SIGKILL leaves the parent no chance to clean up: the workers end on their own."""
     out = tmp_path / "sigkilled"

@@ -36,6 +36,7 @@ def budget(setup):
     return budget_sweep("quick").train.replace(setup=setup, seeds=SEEDS)
 
 
+@pytest.mark.slow  # 6 seeds x 30 episodes x 1000 steps per setup
 @pytest.mark.parametrize("setup", ["continuous", "options", "combined", "hybrid"])
 def test_learns_beyond_random_and_untrained(setup):
     tr = make_train(budget(setup))
