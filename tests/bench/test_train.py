@@ -111,15 +111,22 @@ def test_bench_train_paired_takes_each_ratio_within_a_pair(monkeypatch, capsys):
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
-def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
+def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch, tmp_path):
     """The two processes of a pair overlap in time and each runs on its core alone; one
     that writes much output is not held up until the other ends (a full pipe would)."""
     import optdrive.bench.train as bt
 
+    # each child says it started, then waits for the other's word: a pair that ran one
+    # after the other would never finish (the deadline turns that into an error)
+    barrier = tmp_path
     child = (
-        "import json, os, sys, time; sys.stderr.write('x' * 2**20); t = time.time(); "
-        "time.sleep(1.0); "
-        "print(json.dumps({'results': [{'setup': sys.argv[1], 'seed_steps_per_s': t, "
+        "import json, os, pathlib, sys, time; sys.stderr.write('x' * 2**20); "
+        f"d = pathlib.Path({str(barrier)!r}); (d / sys.argv[1]).touch(); "
+        "end = time.monotonic() + 120\n"
+        "while len(list(d.iterdir())) < 2:\n"
+        "    assert time.monotonic() < end, 'the other process did not run at the same time'\n"
+        "    time.sleep(0.01)\n"
+        "print(json.dumps({'results': [{'setup': sys.argv[1], 'seed_steps_per_s': 1.0, "
         "'peak_rss_mb': 1.0, 'affinity': sorted(os.sched_getaffinity(0))}]}))"
     )
     monkeypatch.setattr(bt, "_argv", lambda s, cmd, cores: [sys.executable, "-c", child, s])
@@ -127,7 +134,6 @@ def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch):
     got = bt._pair_in_subprocesses(("continuous", "hybrid"), (b, a), bt.TrainBench())
     assert [r["setup"] for r in got] == ["continuous", "hybrid"]
     assert [r["affinity"] for r in got] == [[b], [a]] and [r["cores"] for r in got] == [[b], [a]]
-    assert abs(got[0]["seed_steps_per_s"] - got[1]["seed_steps_per_s"]) < 0.9  # overlapping
     fail = "import sys; print('boom', file=sys.stderr); raise SystemExit(3)"
     monkeypatch.setattr(
         bt,
@@ -164,28 +170,31 @@ def test_fill_makes_the_gradient_steps_sample_the_whole_buffer():
 def test_an_interrupted_pair_leaves_no_child_running(monkeypatch, tmp_path):
     """If the second process of a pair cannot start, the first is killed, not orphaned."""
     import subprocess
-    import time
+
+    import psutil
 
     import optdrive.bench.train as bt
+    from tests.procs import wait_until
 
     pidfile = tmp_path / "pid"
     child = f"import os, time; open({str(pidfile)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
     monkeypatch.setattr(bt, "_argv", lambda s, cmd, cores: [sys.executable, "-c", child, s])
     real_popen = subprocess.Popen
+    first = []
 
     def popen(argv, **kw):
         if argv[-1] == "hybrid":  # fails once the first child is surely running
-            for _ in range(200):
-                if pidfile.exists() and pidfile.read_text():
-                    break
-                time.sleep(0.05)
+            wait_until(lambda: pidfile.exists() and pidfile.read_text(), "the first child")
             raise OSError("cannot start the second child")
-        return real_popen(argv, **kw)
+        first.append(real_popen(argv, **kw))
+        return first[-1]
 
     monkeypatch.setattr(bt.subprocess, "Popen", popen)
     a = sorted(os.sched_getaffinity(0))[0]
     with pytest.raises(OSError, match="second child"):
         bt._pair_in_subprocesses(("continuous", "hybrid"), (a, a), bt.TrainBench())
-    time.sleep(0.5)
-    stat = f"/proc/{pidfile.read_text()}/stat"
-    assert not os.path.exists(stat) or open(stat).read().split()[2] == "Z"
+    assert int(pidfile.read_text()) == first[0].pid
+    # killed: it ends long before its 60 s sleep would
+    assert first[0].wait(timeout=30) == -9
+    with pytest.raises(psutil.NoSuchProcess):
+        psutil.Process(first[0].pid)
