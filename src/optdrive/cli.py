@@ -243,6 +243,18 @@ class Reproduce:
     'none': no cache)."""
     json: bool = False
     """Print the claims table as one JSON object at the end."""
+    progress: bool = True
+    """Show the running units' progress (live on a terminal, plain lines otherwise)."""
+
+
+class _Echo:
+    """print() to one stream, which the progress view draws on too."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def __call__(self, *a):
+        print(*a, file=self.stream, flush=True)
 
 
 def reproduce(cmd: Reproduce) -> dict:
@@ -250,9 +262,9 @@ def reproduce(cmd: Reproduce) -> dict:
     from optdrive.experiments.sweep import reproduce as run
 
     sweep = cmd.change.apply(budget_sweep(cmd.budget))
-    echo = (lambda *a: print(*a, file=sys.stderr)) if cmd.json else print
+    echo = _Echo(sys.stderr if cmd.json else sys.stdout)
     cache = None if cmd.compile_cache == "none" else cmd.compile_cache
-    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache)
+    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache, cmd.progress)
     if cmd.json:
         print(json.dumps({"out": str(cmd.out), "claims": data["claims"]}))
     else:

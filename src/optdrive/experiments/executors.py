@@ -2,8 +2,8 @@
 
 Both run the same function (`units.run_unit`) on the same arguments in fresh worker
 processes, each with single-threaded XLA, so a unit's result does not depend on the
-executor. The interface is three calls: submit(unit) -> handle, wait(handles) ->
-(done, pending), result(handle).
+executor. The interface: submit(unit) -> handle, wait(handles, timeout) -> (done, pending),
+result(handle), close(), and terminate() (Ctrl-C: stop now).
 
   local  one worker process per core (default: every core of this machine), each
          pinned to its own core
@@ -52,8 +52,8 @@ class LocalExecutor:
     def submit(self, fn, *args):
         return self.pool.submit(fn, *args)
 
-    def wait(self, handles):
-        done, pending = cf.wait(handles, return_when=cf.FIRST_COMPLETED)
+    def wait(self, handles, timeout: float | None = None):
+        done, pending = cf.wait(handles, timeout, return_when=cf.FIRST_COMPLETED)
         return list(done), list(pending)
 
     def result(self, handle):
@@ -105,8 +105,8 @@ class RayExecutor:
         self._refs.add(ref)
         return ref
 
-    def wait(self, handles):
-        done, pending = self.ray.wait(list(handles), num_returns=1)
+    def wait(self, handles, timeout: float | None = None):
+        done, pending = self.ray.wait(list(handles), num_returns=1, timeout=timeout)
         return done, pending
 
     def result(self, handle):
@@ -142,7 +142,7 @@ class InlineExecutor:
         except Exception as e:  # re-raised by result(), like a worker's error
             return _Done(error=e)
 
-    def wait(self, handles):
+    def wait(self, handles, timeout: float | None = None):
         return list(handles), []
 
     def result(self, handle):

@@ -9,12 +9,21 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.executors import check_executor, make_executor
+from optdrive.experiments.progress import Display, training_eta, unit_status
 from optdrive.experiments.units import UNIT_DIR, finished, run_unit
+
+POLL_S = 2.0  # how often the progress view reads the running units' logs
+
+
+def _stream(echo):
+    """The stream `echo` prints to (the CLI's is stdout, or stderr with --json)."""
+    return getattr(echo, "stream", sys.stdout)
 
 
 def check_sweep_file(out: Path, sweep: Sweep) -> None:
@@ -46,12 +55,13 @@ def _log(out: Path, event: dict) -> None:
 
 def run_units(
     sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
-    workers: int = 0, echo=print, compile_cache: str | None = "",
+    workers: int = 0, echo=print, compile_cache: str | None = "", progress: bool = False,
 ) -> dict:  # fmt: skip
     """Run every unfinished unit of `sweep` into `out`; returns {unit name: result}.
 
     compile_cache: folder of JAX's persistent compilation cache shared by the units
-    ("": out/.jax_cache; None: no cache)."""
+    ("": out/.jax_cache; None: no cache). progress: show the running units' progress
+    through `echo`'s stream (experiments.progress)."""
     out = Path(out)
     check_executor(executor, address)  # before anything is written
     if compile_cache == "":
@@ -74,6 +84,8 @@ def run_units(
 
     ex = make_executor(executor, address, workers)
     running, spec = {}, sweep.to_dict()
+    view = Display(len(units), len(units) - len(todo), echo, _stream(echo)) if progress else None
+    say = view.say if view else echo
     stopped = False
     try:
         while todo or running:
@@ -83,17 +95,26 @@ def run_units(
                 running[ex.submit(run_unit, str(out), spec, u, compile_cache)] = u
             if not running:
                 raise RuntimeError(f"units {[u.name for u in todo]} can never start")
-            done, _ = ex.wait(list(running))
+            done, _ = ex.wait(list(running), POLL_S if view else None)
             for h in done:
                 u = running.pop(h)
                 results[u.name] = ex.result(h)
                 _log(out, {"event": "end", "unit": u.name, "pid": pid, "time": time.time()})
-                echo(f"  done {u.name} ({results[u.name]['unit_wall_s']:.0f} s)")
+                say(f"  done {u.name} ({results[u.name]['unit_wall_s']:.0f} s)")
+                if view:
+                    view.unit_done()
+            if view and running:
+                statuses = {u.name: unit_status(out, sweep, u) for u in running.values()}
+                queued = sum(u.kind == "train" for u in todo)
+                n = getattr(ex, "workers", None) or workers or os.cpu_count() or 1
+                view.update(statuses, training_eta(statuses, queued, sweep.train.episodes, n))
     except KeyboardInterrupt:  # Ctrl-C: stop the running units now, not after they end
         stopped = True
         ex.terminate()
         raise
     finally:
+        if view:
+            view.close()
         if not stopped:
             ex.close()
     return results
@@ -101,13 +122,13 @@ def run_units(
 
 def reproduce(
     sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
-    workers: int = 0, echo=print, compile_cache: str | None = "",
+    workers: int = 0, echo=print, compile_cache: str | None = "", progress: bool = False,
 ) -> dict:  # fmt: skip
     """Run the sweep (resuming a partial one in `out`) and write its report; returns
     the report's results dict (also out/results.json)."""
     from optdrive.experiments.report import write_report
 
     t0 = time.perf_counter()
-    results = run_units(sweep, out, executor, address, workers, echo, compile_cache)
+    results = run_units(sweep, out, executor, address, workers, echo, compile_cache, progress)
     wall = time.perf_counter() - t0
     return write_report(Path(out), sweep, results, invocation_wall_s=wall, executor=executor)

@@ -81,6 +81,8 @@ class Run:
             self.bar = tqdm(
                 total=self.c.episodes, initial=start_episode, unit="ep", desc=self.c.setup
             )
+            # the first episode and evaluation compile first (20-40 s): say so, not 0 %
+            self.bar.set_postfix_str("compiling…")
 
     def __call__(self, kind, ts, m, n):
         c = self.c
@@ -92,7 +94,11 @@ class Run:
             self.tb.scalars("train", m, env_steps)
             if self.bar is not None:
                 self.bar.update(1)
-                self.bar.set_postfix(ret=f"{np.mean(m['return']):.1f}")
+                steps_s = c.seeds * env_steps / self.wall if self.wall > 0 else 0.0
+                text = f"ret {np.mean(m['return']):.1f}, {steps_s:,.0f} seed-steps/s"
+                if self.last_eval is not None:
+                    text += f", eval {self.last_eval['reward_mean']:.3f}"
+                self.bar.set_postfix_str(text)
             if n % c.checkpoint_every == 0 or n == c.episodes:
                 self.save_checkpoint(ts)
         else:

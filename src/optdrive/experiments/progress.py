@@ -1,0 +1,184 @@
+"""What a running sweep is doing, read off the run folder: the parent tails each training
+unit's episodes.csv and eval.csv (the workers append and flush a row per episode), so it
+needs no channel to the workers and works the same for local and Ray workers.
+
+  queued      not started by a worker yet (no run directory)
+  compiling   started; no episode yet (the first compile takes 20-40 s)
+  training    episodes done of the budget, seed-steps/s, last evaluation score, ETA
+  testing     a test unit (no progress files; minutes at most)
+
+On a terminal: one live tqdm bar per running unit under a bar of the units done. Elsewhere
+(a log file, CI): a plain line per unit when it starts, and every `every_s` as it trains.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from optdrive.experiments.config import Sweep, Unit
+from optdrive.experiments.units import run_dir
+
+
+@dataclass
+class Status:
+    state: str  # queued | compiling | training | testing
+    episodes: int = 0
+    total: int = 0
+    seed_steps_per_s: float | None = None
+    eval_score: float | None = None
+    eta_s: float | None = None  # of this unit's training
+
+    def text(self) -> str:
+        if self.state != "training":
+            return self.state
+        parts = [f"{self.episodes}/{self.total} episodes"]
+        if self.seed_steps_per_s:
+            parts.append(f"{self.seed_steps_per_s:,.0f} seed-steps/s")
+        if self.eval_score is not None:
+            parts.append(f"eval {self.eval_score:.3f}")
+        if self.eta_s is not None:
+            parts.append(f"ETA {duration(self.eta_s)}")
+        return ", ".join(parts)
+
+
+def duration(s: float) -> str:
+    s = max(float(s), 0.0)
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def unit_status(out: Path, sw: Sweep, unit: Unit) -> Status:
+    """The status of a submitted, unfinished unit."""
+    from optdrive.train.logs import read_csv
+
+    if unit.kind != "train":
+        return Status("testing")
+    d = run_dir(out, unit.setup, unit.group)
+    total = sw.train.episodes
+    if not (d / "config.json").exists():
+        return Status("queued", total=total)
+    rows = read_csv(d / "episodes.csv")
+    if not rows:
+        return Status("compiling", total=total)
+    last = max(int(r["episode"]) for r in rows)
+    at = [r for r in rows if int(r["episode"]) == last]
+    wall, steps = float(at[0]["wall_s"]), float(at[0]["env_steps"])
+    seeds = len(sw.group_seeds(unit.group))
+    evals = read_csv(d / "eval.csv")
+    score = None
+    if evals:
+        e = max(int(r["episode"]) for r in evals)
+        vals = [float(r["reward_mean"]) for r in evals if int(r["episode"]) == e]
+        score = sum(vals) / len(vals)
+    per_episode = wall / last if last and wall > 0 else None
+    return Status(
+        "training",
+        episodes=last,
+        total=total,
+        seed_steps_per_s=seeds * steps / wall if wall > 0 else None,
+        eval_score=score,
+        eta_s=per_episode * (total - last) if per_episode else None,
+    )
+
+
+def training_eta(statuses: dict[str, Status], queued_train: int, total: int, workers: int):
+    """Seconds until all training ends, if the running units' pace holds: the episodes left
+    (running and queued units) at their mean time per episode, over the workers."""
+    paces = [
+        s.eta_s / (s.total - s.episodes)
+        for s in statuses.values()
+        if s.eta_s and s.total > s.episodes
+    ]
+    if not paces:
+        return None
+    left = sum(s.total - s.episodes for s in statuses.values() if s.state != "testing")
+    left += queued_train * total
+    return left * (sum(paces) / len(paces)) / max(1, workers)
+
+
+class Display:
+    """The live view of a sweep (see the module docstring); `echo` prints other lines."""
+
+    def __init__(self, n_units: int, n_done: int, echo=print, stream=None, every_s=60.0):
+        self.stream = sys.stdout if stream is None else stream
+        self.live = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.echo, self.every_s = echo, every_s
+        self.n_done = n_done
+        self.bars, self.said = {}, {}  # unit name -> tqdm bar / (state, time) last printed
+        self.top = None
+        if self.live:
+            from tqdm import tqdm
+
+            self._tqdm = tqdm
+            self.top = tqdm(total=n_units, initial=n_done, desc="units", file=self.stream,
+                            position=0, dynamic_ncols=True)  # fmt: skip
+
+    def say(self, line: str) -> None:
+        if self.live:
+            with self._tqdm.external_write_mode(file=self.stream):
+                self.echo(line)
+        else:
+            self.echo(line)
+
+    def update(self, statuses: dict[str, Status], eta_s: float | None) -> None:
+        if self.live:
+            self._update_bars(statuses, eta_s)
+            return
+        now, printed = time.monotonic(), False
+        for name, s in statuses.items():
+            last = self.said.get(name)
+            changed = last is None or last[0] != s.state
+            if s.state == "queued" or not (changed or now - last[1] >= self.every_s):
+                continue
+            self.said[name] = (s.state, now)
+            self.echo(f"  {name}: {s.text()}")
+            printed = True
+        if printed and eta_s is not None:
+            self.echo(f"  training ends in about {duration(eta_s)}")
+
+    def _update_bars(self, statuses, eta_s):
+        for name in [n for n in self.bars if n not in statuses]:
+            self.bars.pop(name).close()
+        for name, s in statuses.items():
+            if s.state == "queued":
+                continue
+            bar = self.bars.get(name)
+            if bar is None:
+                bar = self.bars[name] = self._tqdm(
+                    total=s.total or None, desc=name, unit="ep", file=self.stream,
+                    position=len(self.bars) + 1, leave=False, dynamic_ncols=True,
+                )  # fmt: skip
+            if s.episodes > bar.n:
+                bar.update(s.episodes - bar.n)
+            bar.set_postfix_str(s.text() if s.state != "training" else _postfix(s))
+        if self.top is not None and eta_s is not None:
+            self.top.set_postfix_str(f"training ends in about {duration(eta_s)}")
+
+    def unit_done(self) -> None:
+        self.n_done += 1
+        if self.top is not None:
+            self.top.update(1)
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+        self.bars.clear()
+        if self.top is not None:
+            self.top.close()
+
+
+def _postfix(s: Status) -> str:
+    parts = []
+    if s.seed_steps_per_s:
+        parts.append(f"{s.seed_steps_per_s:,.0f} seed-steps/s")
+    if s.eval_score is not None:
+        parts.append(f"eval {s.eval_score:.3f}")
+    if s.eta_s is not None:
+        parts.append(f"ETA {duration(s.eta_s)}")
+    return ", ".join(parts)
