@@ -1,0 +1,86 @@
+"""The sweep's progress view, read off a run folder as the workers write it."""
+
+import dataclasses
+import io
+import json
+
+import pytest
+
+from optdrive.experiments import budget_sweep
+from optdrive.experiments.progress import Display, Status, duration, training_eta, unit_status
+from optdrive.experiments.units import run_dir
+from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog
+
+
+def sweep():
+    return dataclasses.replace(budget_sweep("tiny"), setups=("options",))
+
+
+def unit(sw, kind="train"):
+    return next(u for u in sw.units() if u.kind == kind)
+
+
+def test_a_unit_goes_queued_compiling_training(tmp_path):
+    sw = sweep()
+    u = unit(sw)
+    assert unit_status(tmp_path, sw, u).state == "queued"
+    d = run_dir(tmp_path, u.setup, u.group)
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({}))
+    ep, ev = CsvLog(d / "episodes.csv", EPISODE_FIELDS), CsvLog(d / "eval.csv", EVAL_FIELDS)
+    assert unit_status(tmp_path, sw, u).state == "compiling"
+    seeds = len(sw.group_seeds(u.group))
+    # 2 of 3 episodes of 40 steps in 8 s of training; evaluations after episode 0 and 2
+    ev.write([{"episode": 0, "seed": s, "reward_mean": 0.5} for s in range(seeds)])
+    ep.write([{"episode": 1, "seed": s, "env_steps": 40, "wall_s": 4.0} for s in range(seeds)])
+    ep.write([{"episode": 2, "seed": s, "env_steps": 80, "wall_s": 8.0} for s in range(seeds)])
+    ev.write([{"episode": 2, "seed": s, "reward_mean": 0.6 + 0.2 * s} for s in range(seeds)])
+    s = unit_status(tmp_path, sw, u)
+    assert (s.state, s.episodes, s.total) == ("training", 2, sw.train.episodes)
+    assert s.seed_steps_per_s == pytest.approx(seeds * 80 / 8.0)
+    assert s.eval_score == pytest.approx(0.6 + 0.1 * (seeds - 1))
+    assert s.eta_s == pytest.approx(4.0 * (sw.train.episodes - 2))
+    assert "2/3 episodes" in s.text() and "ETA" in s.text()
+    assert unit_status(tmp_path, sw, unit(sw, "test")).state == "testing"
+    ep.close(), ev.close()
+
+
+def test_training_eta_counts_running_and_queued_units_over_the_workers():
+    running = {"a": Status("training", 10, 30, eta_s=40.0), "t": Status("testing")}
+    # a: 20 episodes left at 2 s each; one queued unit of 30 episodes; two workers
+    assert training_eta(running, 1, 30, 2) == pytest.approx((20 + 30) * 2.0 / 2)
+    assert training_eta({"c": Status("compiling", total=30)}, 0, 30, 1) is None
+
+
+def test_duration_reads_well():
+    assert [duration(s) for s in (5, 600, 7200)] == ["5 s", "10 min", "2.0 h"]
+
+
+def test_plain_lines_off_a_terminal_on_change_and_every_so_often():
+    lines = []
+    view = Display(3, 0, lines.append, io.StringIO(), every_s=3600)
+    view.update({"u": Status("compiling", total=3)}, None)
+    view.update({"u": Status("compiling", total=3)}, None)  # no change: quiet
+    view.update({"u": Status("training", 1, 3, eta_s=20.0)}, 30.0)
+    view.update({"q": Status("queued")}, None)  # queued units say nothing
+    assert lines == [
+        "  u: compiling",
+        "  u: 1/3 episodes, ETA 20 s",
+        "  training ends in about 30 s",
+    ]
+
+
+def test_live_bars_on_a_terminal():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    lines, tty = [], Tty()
+    view = Display(3, 1, lines.append, tty)
+    view.update({"u": Status("training", 2, 3, seed_steps_per_s=100.0)}, 60.0)
+    view.say("  done x")
+    view.unit_done()
+    view.update({}, None)  # u ended: its bar goes
+    view.close()
+    assert lines == ["  done x"] and "100 seed-steps/s" in tty.getvalue()
+    assert "2/3" in tty.getvalue() and "units" in tty.getvalue()
