@@ -21,7 +21,8 @@ Whether the backend started: JAX has no public query (`backends_are_initialized`
 jax._src; `jax.extend.backend.backends()` would start it). Its documented config options
 that "must be set before JAX is initialized" are validated, though: updating one to
 another value raises RuntimeError once a backend exists. `backend_started` updates such an
-option (the CPU topology timeout, which nothing here uses) and puts it back.
+option (the CPU topology timeout, which nothing here uses; else the CPU device count)
+and puts it back.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ LLVM_OPTIONS = "-unroll-full-max-count=8"
 FLAG = "--xla_backend_extra_options"
 # flags only: XLA silently ignores every flag after a token that is not one (name=value)
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
-_PROBE = "jax_cpu_get_local_topology_timeout_minutes"
+# options JAX refuses to change once a backend exists; the first is used by nothing here
+_PROBES = ("jax_cpu_get_local_topology_timeout_minutes", "jax_num_cpu_devices")
 
 
 def with_flag(flags: str, name: str, value) -> str:
@@ -76,15 +78,22 @@ def tune_cpu(environ=os.environ) -> bool:
 
 
 def backend_started() -> bool:
-    """Whether JAX started a backend in this process (public API only, see the docstring)."""
+    """Whether JAX started a backend in this process (public API only, see the docstring).
+    False where this JAX has none of the probed options (older than optdrive supports
+    well): the check then passes, as it did before it existed."""
     if "jax" not in sys.modules:  # no JAX, no backend; and importing it here starts nothing
         return False
     import jax
 
-    value = getattr(jax.config, _PROBE)
-    try:
-        jax.config.update(_PROBE, value + 1)
-    except RuntimeError:
-        return True
-    jax.config.update(_PROBE, value)
+    for name in _PROBES:
+        try:
+            value = getattr(jax.config, name)
+        except AttributeError:
+            continue
+        try:
+            jax.config.update(name, value + 1)
+        except RuntimeError:
+            return True
+        jax.config.update(name, value)
+        return False
     return False
