@@ -2,6 +2,7 @@
 
 import jax
 import numpy as np
+import pytest
 
 from optdrive.experiments.diagnose import REASONS, _runner, _summary, lane_change_reasons
 from optdrive.options.hierarchy import HierarchicalEnv
@@ -37,6 +38,7 @@ def test_lane_change_reasons_name_the_speed_bound_behind_a_close_slow_leader():
     assert REASONS[why[0]] == "speed_now" and REASONS[why[1]] == "no_lane"
 
 
+@pytest.mark.slow  # trains a run first (66 s on 2 busy cores)
 def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
     """Section 4 on a tiny options run: counts per seed agree with episodes.csv, one row
     of Q-values (seeds x e, m, ll, lr) per evaluated episode."""

@@ -22,6 +22,7 @@ def _params(ts):
     return jax.tree_util.tree_leaves((ts.seeds.learner.critic, ts.seeds.learner.actor))
 
 
+@pytest.mark.slow  # trains each setup twice (35-55 s a setup on 2 busy cores)
 @pytest.mark.parametrize("setup", ["continuous", "options", "combined", "hybrid"])
 def test_same_key_same_parameters_and_seeds_differ(setup):
     tr = make_train(tiny(setup))
