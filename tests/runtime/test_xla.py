@@ -88,7 +88,7 @@ def test_no_module_starts_the_backend_on_import_and_the_check_sees_a_start():
     code = (
         "import jax, optdrive.cli, optdrive.experiments.sweep, optdrive.experiments.units\n"
         "import optdrive.train.run, optdrive.bench.sim, optdrive.bench.train\n"
-        "import optdrive.bench.safety, optdrive.viz.rollout, optdrive.viz.plots\n"
+        "import optdrive.bench.safety, optdrive.rollout, optdrive.viz.episode, optdrive.viz.plots\n"
         "from optdrive import runtime\n"
         "t = jax.config.jax_cpu_get_local_topology_timeout_minutes\n"
         "assert not runtime.backend_started()\n"

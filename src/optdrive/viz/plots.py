@@ -31,8 +31,8 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> Path:
-    fig.tight_layout()
+def _save(fig, path, rect=(0, 0, 1, 1)) -> Path:
+    fig.tight_layout(rect=rect)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, ".png") as tmp:
@@ -52,14 +52,21 @@ def _band(ax, x, series: dict, label: str):
         ax.fill_between(x, series["min"], series["max"], color=color, alpha=0.2, lw=0)
 
 
-def training_curves(curves: dict, path, x_key: str, xlabel: str) -> dict:
-    """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}} (EMA-smoothed)."""
+def training_curves(
+    curves: dict,
+    path,
+    x_key: str,
+    xlabel: str,
+    ylabel: str = "evaluation reward per step (EMA 0.1)",
+) -> dict:
+    """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}}: the mean over
+    seeds and the band of the seeds' min to max."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for setup, c in curves.items():
         _band(ax, c[x_key], c, setup)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("evaluation reward per step (EMA 0.1)")
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend()
     drawn = {"reward": _lines(ax)}
@@ -103,8 +110,17 @@ def against_density(data: dict, metrics: dict, path) -> dict:
         drawn[metric] = _lines(ax)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    axes[0, 0].legend(fontsize=8)
-    _save(fig, path)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        ncol=len(labels),
+        fontsize=9,
+        title="line: mean over the test episodes; band: lowest to highest episode",
+        title_fontsize=9,
+    )
+    _save(fig, path, rect=(0, 0, 1, 0.93))
     return drawn
 
 
