@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,8 +17,9 @@ from typing import Literal
 import tyro
 import tyro.conf
 
-from optdrive import _xla
-from optdrive.experiments.config import Overrides  # no JAX backend starts on import
+from optdrive import runtime
+from optdrive.experiments.config import Overrides
+from optdrive.runtime.process import Interrupt
 from optdrive.train.config import TrainConfig
 
 
@@ -236,6 +238,18 @@ class Reproduce:
     'none': no cache)."""
     json: bool = False
     """Print the claims table as one JSON object at the end."""
+    progress: bool = True
+    """Show the running units' progress (live on a terminal, plain lines otherwise)."""
+
+
+class _Echo:
+    """print() to one stream, which the progress view draws on too."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def __call__(self, *a):
+        print(*a, file=self.stream, flush=True)
 
 
 def reproduce(cmd: Reproduce) -> dict:
@@ -243,9 +257,9 @@ def reproduce(cmd: Reproduce) -> dict:
     from optdrive.experiments.sweep import reproduce as run
 
     sweep = cmd.change.apply(budget_sweep(cmd.budget))
-    echo = (lambda *a: print(*a, file=sys.stderr)) if cmd.json else print
+    echo = _Echo(sys.stderr if cmd.json else sys.stdout)
     cache = None if cmd.compile_cache == "none" else cmd.compile_cache
-    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache)
+    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache, cmd.progress)
     if cmd.json:
         print(json.dumps({"out": str(cmd.out), "claims": data["claims"]}))
     else:
@@ -256,7 +270,6 @@ def reproduce(cmd: Reproduce) -> dict:
 
 
 def _bench(argv: list[str]) -> None:
-    # imported here, after _use_all_cores: nothing may start the JAX backend before
     from optdrive.bench.safety import SafetyBench, run_safety_bench
     from optdrive.bench.sim import SimBench, run_sim_bench
     from optdrive.bench.train import TrainBench, run_train_bench
@@ -273,51 +286,68 @@ def _bench(argv: list[str]) -> None:
     run(tyro.cli(cls, args=argv[1:], prog=f"optdrive bench {argv[0]}"))
 
 
-def _use_all_cores() -> None:
-    """Expose one XLA host device per CPU core (before JAX starts its backend).
+def _host_devices(cmd: str, rest: list[str]) -> int | None:
+    """One XLA host device per CPU core for `bench sim` alone, which splits its batch over
+    them: the training program runs ~15 % slower on one pinned core when the host has
+    several devices (measured side by side on the two cores). Not for `bench sim --gym`:
+    one env stepped from Python runs slower beside a second host device (1,988-2,822 vs
+    3,589-4,696 steps/s, measured alternately)."""
+    sim = cmd == "bench" and rest[:1] == ["sim"] and "--gym" not in rest
+    return (os.cpu_count() or 1) if sim else None
 
-    For `bench sim` alone: the training program runs ~15 % slower on one pinned core
-    when the host has several devices (measured side by side on the two cores)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    count = os.cpu_count() or 1
-    os.environ["XLA_FLAGS"] = _xla.with_flag(flags, "--xla_force_host_platform_device_count", count)
+
+def _interrupted(cmd: str, rest: list[str]) -> str:
+    """The one line a Ctrl-C prints: what is kept and the command that resumes."""
+    if cmd == "reproduce":
+        again = shlex.join(["optdrive", "reproduce", *rest])
+        kept = "finished units and checkpoints are kept"
+        return f"optdrive reproduce: interrupted; {kept}; resume with: {again}"
+    if cmd == "train":
+        out = _out_arg(rest) or Train().out
+        again = shlex.join(["optdrive", "train", "--out", str(out), "--resume"])
+        return f"optdrive train: interrupted; the last checkpoint is kept; resume with: {again}"
+    return f"optdrive {cmd}: interrupted"
 
 
 COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
 
 
 def main(argv: list[str] | None = None) -> None:
+    program = argv is None  # the `optdrive` program itself, not a caller in Python
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(f"usage: optdrive {{{','.join(COMMANDS)}}} [options]   (optdrive CMD --help)")
         raise SystemExit(0 if argv else 2)
     cmd, rest = argv[0], argv[1:]
-    try:
-        if cmd == "bench":
-            # only the sim bench splits its batch over devices; --gym steps one env, which
-            # runs slower beside a second host device (1,988-2,822 vs 3,589-4,696 steps/s)
-            if rest[:1] == ["sim"] and "--gym" not in rest:
-                _use_all_cores()
-            _bench(rest)
-        elif cmd == "render":
-            render(tyro.cli(Render, args=rest, prog="optdrive render"))
-        elif cmd == "train":
-            train(rest)
-        elif cmd == "reproduce":
-            reproduce(
-                tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
-            )
-        elif cmd == "evaluate":
-            evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
-        else:
-            print(
-                f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}",
-                file=sys.stderr,
-            )
-            raise SystemExit(2)
-    except ValueError as e:  # bad input: one clear line, no traceback
-        print(f"optdrive {cmd}: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+    with Interrupt(_interrupted(cmd, rest)) as interrupt:
+        try:
+            runtime.configure(host_devices=_host_devices(cmd, rest))
+            _run(cmd, rest)
+        except ValueError as e:  # bad input: one clear line, no traceback
+            print(f"optdrive {cmd}: error: {e}", file=sys.stderr)
+            raise SystemExit(2) from None
+        except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (workers are stopped)
+            # hard where XLA may still be computing here (not in a sweep's parent, whose
+            # worker pool would then leave its semaphores to the resource tracker's warning)
+            interrupt.exit(hard=program and runtime.backend_started())
+
+
+def _run(cmd: str, rest: list[str]) -> None:
+    if cmd == "bench":
+        _bench(rest)
+    elif cmd == "render":
+        render(tyro.cli(Render, args=rest, prog="optdrive render"))
+    elif cmd == "train":
+        train(rest)
+    elif cmd == "reproduce":
+        reproduce(
+            tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
+        )
+    elif cmd == "evaluate":
+        evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
+    else:
+        print(f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}", file=sys.stderr)
+        raise SystemExit(2)
 
 
 if __name__ == "__main__":
