@@ -67,8 +67,10 @@ def test_every_report_file_is_written(local_sweep):
     md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
     for row in data["claims"]:
         assert row["claim"] in md and row["verdict"] in ("holds", "does not hold", "not measured")
-        assert row["claim"] in page
-    assert len(data["claims"]) == 6
+        assert row["claim"] in page and row["test"] in md  # says how it is judged
+    from optdrive.experiments.claims import CHECKS
+
+    assert len(data["claims"]) == len(CHECKS)
     assert json.loads((out / "results.json").read_text()) == data
 
 

@@ -20,8 +20,10 @@
 
 4. With `--runs DIR ...` (training unit folders, e.g. runs/reproduce/train/options-g0):
    lane changes started per seed and episode, by an exploring or a greedy choice, and
-   completed (from each run's episodes.csv), and the Q-values of the lateral choices at
-   the overtaking benchmark's start state at every evaluated episode (params/ep*.npz).
+   completed (from each run's episodes.csv), the Q-values of the lateral choices at
+   the overtaking benchmark's start state at every evaluated episode (params/ep*.npz),
+   and the final policy against the IDM/MOBIL ego on the run's own training traffic and
+   on the overtaking benchmark.
 """
 
 from __future__ import annotations
@@ -235,6 +237,41 @@ def lateral_q(run_dir: Path) -> dict:
     return out
 
 
+DRIVE_KEYS = ("reward_mean", "speed_mean", "right_lane_share", "lane_changes", "collisions")
+
+
+def against_idm(run_dir: Path, episodes: int = 6, overtaking_steps: int = 400) -> dict:
+    """A run's final policy per seed and the IDM/MOBIL ego on the run's own training
+    traffic (the same `episodes` full-length episodes for both), and the policy on the
+    overtaking benchmark (an overtake is two lane changes: out and back)."""
+    from optdrive.rollout import IDMPolicy, rollouts
+    from optdrive.train.policy import Run
+
+    run = Run.load(run_dir, "final")
+    he, steps = run.env(), run.config.episode_steps
+    env = he.env
+    key = jax.random.PRNGKey(0)
+
+    def pick(m):
+        return {
+            k: np.round(np.mean(np.asarray(m[k], np.float64), axis=-1), 3).tolist()
+            for k in DRIVE_KEYS
+        }
+
+    idm_he = HierarchicalEnv(env, "continuous")
+    tr = jax.jit(lambda k: rollouts(idm_he, IDMPolicy(env), k, steps, episodes))(key)
+    idm = episode_metrics(tr, env.road, env.config.dt, env.config.d_max)
+    return {
+        "traffic": run.config.traffic,
+        "episodes": episodes,
+        "learned_on_training_traffic": pick(run.evaluate(episodes=episodes, steps=steps)),
+        "idm_on_training_traffic": pick({k: np.asarray(v)[None] for k, v in idm.items()}),
+        "learned_on_overtaking": pick(
+            run.evaluate("overtaking", episodes=4, steps=overtaking_steps)
+        ),
+    }
+
+
 def lane_changes_in_training(run_dir: Path) -> dict:
     """Per seed: lane changes started by exploring / greedy choices and completed, over
     the whole run and in its last third (from episodes.csv)."""
@@ -372,7 +409,11 @@ def run(cfg: Diagnose) -> dict:
         }
 
     result["runs"] = {
-        str(r): {"lane_changes": lane_changes_in_training(r), "lateral_q": lateral_q(r)}
+        str(r): {
+            "lane_changes": lane_changes_in_training(r),
+            "lateral_q": lateral_q(r),
+            "against_idm": against_idm(r),
+        }
         for r in cfg.runs
     }
     result["traffic"] = {
@@ -453,6 +494,15 @@ def write_markdown(res: dict, path: Path) -> None:
         for ep, qs, gap in zip(q["episodes"], q["q"], q["ll_minus_best_other"], strict=True):
             m = np.mean(np.asarray(qs), axis=0)
             ln.append(f"| {ep} | " + " | ".join(f"{x:.2f}" for x in m) + f" | {gap:+.3f} |")
+        a = e["against_idm"]
+        ln += ["", f"Final policy (per seed) against IDM/MOBIL, traffic mix `{a['traffic']}`:", ""]
+        ln += ["| driver, where | " + " | ".join(DRIVE_KEYS) + " |", "|---" * 6 + "|"]
+        for name, label in (
+            ("learned_on_training_traffic", "learned, training traffic"),
+            ("idm_on_training_traffic", "IDM/MOBIL, training traffic"),
+            ("learned_on_overtaking", "learned, overtaking benchmark"),
+        ):
+            ln.append(f"| {label} | " + " | ".join(str(a[name][k]) for k in DRIVE_KEYS) + " |")
     path.write_text("\n".join(ln) + "\n")
 
 

@@ -97,14 +97,18 @@ class TensorBoard:
     def scalars(self, prefix: str, values: dict, step: int) -> None:
         for k, v in values.items():
             v = np.asarray(v, np.float64)
+            # NaN means 'none' (an actor loss of a DQN, a following distance without a
+            # leader): left out, as TensorBoard would only warn about it
             if v.ndim == 0:
-                self.w.add_scalar(f"{prefix}/{k}", float(v), step)
+                if np.isfinite(v):
+                    self.w.add_scalar(f"{prefix}/{k}", float(v), step)
                 continue
-            if np.all(np.isnan(v)):
+            if not np.isfinite(v).any():
                 continue
             self.w.add_scalar(f"{prefix}_mean/{k}", float(np.nanmean(v)), step)
             for i, x in enumerate(v):
-                self.w.add_scalar(f"{prefix}_seed{i}/{k}", float(x), step)
+                if np.isfinite(x):
+                    self.w.add_scalar(f"{prefix}_seed{i}/{k}", float(x), step)
 
     def close(self) -> None:
         self.w.close()
