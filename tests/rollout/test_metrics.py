@@ -92,6 +92,16 @@ def test_overshoot_and_direction():
     assert lc["direction"] == 1.0 and lc["overshoot"] == pytest.approx(0.3, abs=0.01)
 
 
+def test_an_excursion_after_the_change_has_settled_is_not_its_overshoot():
+    """Arrived, centred for 2 s, then a next change begun and given up (0.5 m out and
+    back): that excursion is a manoeuvre of its own, not the first one's overshoot."""
+    arrive = move(3.0, post=2.0)
+    out = move(1.0, pre=0.0, post=0.0, start=arrive[-1], width=0.5)
+    back = move(1.0, pre=0.0, post=2.0, start=out[-1], width=-0.5)
+    (lc,) = M.lane_change_events(traj(np.concatenate([arrive, out, back])), ROAD, DT)
+    assert lc["overshoot"] == pytest.approx(0.0, abs=M.CENTRED)
+
+
 def test_a_following_manoeuvre_is_not_an_overshoot():
     first = move(5.0, pre=2.0, post=1.0)  # lane 0 -> 1, then at once 1 -> 2
     second = move(5.0, pre=0.5, post=3.0, start=first[-1])

@@ -15,7 +15,8 @@ it is centred (|d - c'| < CENTRED, the options' tolerance eps_d) in another lane
 back centred to the same lane abandons it. Its time runs from the last step the ego was
 centred in the old lane to the first step it is centred in the new one, however long it
 stalls on the way. Its overshoot is how far the ego goes past the new centre from the
-start until OVERSHOOT_WINDOW after the arrival (or the start of the next change).
+start until OVERSHOOT_WINDOW after the arrival, the start of the next change, or the ego
+having stayed centred for SETTLED, whichever comes first.
 
 Option activity (NumPy): the share of counted steps each option is active (in either
 slot); the speed-change share: among steps with a lane-change option active, those with a
@@ -36,6 +37,9 @@ CENTRED = 0.05
 """Within this distance (m) of a lane centre the ego is centred (start and end times)."""
 OVERSHOOT_WINDOW = 3.0
 """Seconds after a lane change's arrival in which its overshoot is measured."""
+SETTLED = 1.0
+"""Centred this long (s) after its arrival, a lane change is over: a later excursion is a
+manoeuvre of its own (say a next lane change begun and given up), not its overshoot."""
 
 EPISODE_METRICS = (
     "steps",
@@ -124,11 +128,19 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
     time (s), overshoot (m) and direction (+1 left, -1 right)."""
     d = np.asarray(tr.d, np.float64)
     d = d.reshape(-1, d.shape[-1])
-    alive, first = np.reshape(tr.alive, d.shape), np.reshape(tr.first, d.shape)
+    alive = np.reshape(np.asarray(tr.alive, bool), d.shape)
+    first = np.reshape(tr.first, d.shape)
     lc = jax.tree_util.tree_map(np.asarray, lane_change_steps(d, alive, first, road, dt))
     window = int(round(OVERSHOOT_WINDOW / dt))
+    dwell = max(int(round(SETTLED / dt)), 1)
+    centred = alive & (np.abs(d - np.asarray(road.lane_center(road.lane_of(d)))) < CENTRED)
+    # settled[i, t]: steps t - dwell + 1 .. t all centred
+    run = np.zeros(d.shape[1] + 1, int)
     events = []
     for i in range(d.shape[0]):
+        run[1:] = np.cumsum(centred[i])
+        settled = np.zeros(d.shape[1], bool)
+        settled[dwell - 1 :] = (run[dwell:] - run[:-dwell]) == dwell
         ends = np.flatnonzero(lc["completed"][i])
         steps = np.rint(lc["time"][i, ends] / dt).astype(int)
         starts = ends - steps + 1  # the first step off the old lane's centre
@@ -138,6 +150,8 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
             # past the new centre until the window closes or the next change begins (an
             # excursion that comes back to the same centre is this change's overshoot)
             end = min(k + 1 + window, int(starts[j + 1]) if j + 1 < len(ends) else d.shape[1])
+            calm = np.flatnonzero(settled[k:end])
+            end = k + int(calm[0]) + 1 if calm.size else end
             past = direction * (d[i, starts[j] : end] - float(road.lane_center(target)))
             events.append(
                 {
