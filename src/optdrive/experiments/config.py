@@ -150,8 +150,8 @@ def _paper() -> Sweep:
 
 def _tiny() -> Sweep:
     """A smoke test of the whole pipeline (about 4 minutes on 2 cores, nearly all of it
-    compilation; it learns nothing): the quick
-    budget's traffic, tiny sizes and the paper's agent with small batches."""
+    compilation; it learns nothing): the quick budget's traffic, tiny sizes and the
+    paper's agent with small batches."""
     train = _quick().train.replace(
         seeds=2,
         episodes=3,
