@@ -51,7 +51,6 @@ def action_space(mode: str) -> spaces.Space:
     return spaces.Tuple((box, spaces.Discrete(m.n_choices)))
 
 
-ACTION_SPACES = {name: (lambda name=name: action_space(name)) for name in MODES}
 _N_CHOICES = {k: m.n_choices for k, m in MODES.items() if m.discrete and m.cont_dim == 0}
 _N_HYBRID = MODES["hybrid"].n_choices
 
@@ -301,7 +300,7 @@ class HighwayEnv(gymnasium.Env):
         **config_fields: SimConfig fields, e.g. n_vehicles=30, road="hwsim".
 
     Observation: (obs_size,) float32, normalised to about [-1, 1] but not bounded, so the
-    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32) (other modes: ACTION_SPACES);
+    space is Box(-inf, inf). Action: Box(-1, 1, (2,), float32) (other modes: action_space(mode));
     anything outside the space raises ValueError (`check_action`). Reward: float in [-1, 1].
     terminated: the ego collided; truncated: params.max_steps steps were taken.
     Info: the simulator's info (penalties p_f, p_v, p_c, p_r, collision, dv, dd, bounds, ...)
@@ -343,7 +342,7 @@ class HighwayEnv(gymnasium.Env):
 
         n = self._env.obs_size
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
-        self.action_space = ACTION_SPACES[mode]()
+        self.action_space = action_space(mode)
         self._mask = None
         self._leaves = None  # the state's arrays (see _compiled)
         self._key = None

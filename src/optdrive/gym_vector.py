@@ -40,7 +40,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from optdrive.gym import ACTION_SPACES, HighwayEnv, check_action, pack, pieces, render_sim
+from optdrive.gym import HighwayEnv, action_space, check_action, pack, pieces, render_sim
 from optdrive.gym import unpack_batch as _unpack_batch
 from optdrive.options.modes import MODES
 from optdrive.sim.config import EnvParams, SimConfig
@@ -213,7 +213,7 @@ class HighwayVectorEnv(VectorEnv):
 
         n = self._env.obs_size
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
-        self.single_action_space = ACTION_SPACES[mode]()
+        self.single_action_space = action_space(mode)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs

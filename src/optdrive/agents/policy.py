@@ -8,31 +8,26 @@ from optdrive.agents.base import Learner
 
 
 @dataclass(frozen=True, eq=False)
-class GreedyPolicy:
-    """act(key, state, obs, params = LearnerState, env_params): the learner's greedy choice
-    among state.mask (eps = sigma = 0). The learner state is the policy's params, so one
-    policy rolls out many seeds under a vmap."""
-
+class _LearnerPolicy:
     learner: Learner
 
     @property
     def mode(self) -> str:
         return self.learner.setup
+
+
+class GreedyPolicy(_LearnerPolicy):
+    """act(key, state, obs, params = LearnerState, env_params): the learner's greedy choice
+    among state.mask (eps = sigma = 0). The learner state is the policy's params, so one
+    policy rolls out many seeds under a vmap."""
 
     def act(self, key, state, obs, params, env_params):
         return self.learner.master(*self.learner.greedy(params, obs, state.mask))
 
 
-@dataclass(frozen=True, eq=False)
-class LearnerRandomPolicy:
+class LearnerRandomPolicy(_LearnerPolicy):
     """The learner's uniformly random master (its warm-up behaviour), for the claim that a
     learned policy beats its random master."""
-
-    learner: Learner
-
-    @property
-    def mode(self) -> str:
-        return self.learner.setup
 
     def act(self, key, state, obs, params, env_params):
         return self.learner.master(*self.learner.random_action(key, state.mask))

@@ -31,10 +31,9 @@ class Status:
     eval_score: float | None = None
     eta_s: float | None = None  # of this unit's training
 
-    def text(self) -> str:
-        if self.state != "training":
-            return self.state
-        parts = [f"{self.episodes}/{self.total} episodes"]
+    def rates(self) -> str:
+        """Speed, last evaluation and ETA (what a bar shows beside its episode count)."""
+        parts = []
         if self.seed_steps_per_s:
             parts.append(f"{self.seed_steps_per_s:,.0f} seed-steps/s")
         if self.eval_score is not None:
@@ -42,6 +41,11 @@ class Status:
         if self.eta_s is not None:
             parts.append(f"ETA {duration(self.eta_s)}")
         return ", ".join(parts)
+
+    def text(self) -> str:
+        if self.state != "training":
+            return self.state
+        return ", ".join(p for p in (f"{self.episodes}/{self.total} episodes", self.rates()) if p)
 
 
 def duration(s: float) -> str:
@@ -156,7 +160,7 @@ class Display:
                 )  # fmt: skip
             if s.episodes > bar.n:
                 bar.update(s.episodes - bar.n)
-            bar.set_postfix_str(s.text() if s.state != "training" else _postfix(s))
+            bar.set_postfix_str(s.text() if s.state != "training" else s.rates())
         if self.top is not None and eta_s is not None:
             self.top.set_postfix_str(f"training ends in about {duration(eta_s)}")
 
@@ -171,14 +175,3 @@ class Display:
         self.bars.clear()
         if self.top is not None:
             self.top.close()
-
-
-def _postfix(s: Status) -> str:
-    parts = []
-    if s.seed_steps_per_s:
-        parts.append(f"{s.seed_steps_per_s:,.0f} seed-steps/s")
-    if s.eval_score is not None:
-        parts.append(f"eval {s.eval_score:.3f}")
-    if s.eta_s is not None:
-        parts.append(f"ETA {duration(s.eta_s)}")
-    return ", ".join(parts)

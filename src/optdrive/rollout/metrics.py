@@ -66,7 +66,7 @@ def _shift(x, fill):
 def lane_change_steps(d, alive, first, road, dt: float) -> dict:
     """Lane changes step by step (see the module docstring), each (..., T):
     started, completed (bool), time (s at the completing step, else 0), origin (the lane
-    index left, at the completing step).
+    index left, at the completing step), centred (bool: within CENTRED of a lane centre).
 
     d (..., T) ego lateral offset (m); alive, first (..., T) bool (Trajectory fields): the
     tracking restarts where an episode begins."""
@@ -88,6 +88,7 @@ def lane_change_steps(d, alive, first, road, dt: float) -> dict:
         "completed": completed,
         "time": jnp.where(completed, (t - prev_anchor) * dt, 0.0),
         "origin": origin,
+        "centred": centred,
     }
 
 
@@ -133,7 +134,7 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
     lc = jax.tree_util.tree_map(np.asarray, lane_change_steps(d, alive, first, road, dt))
     window = int(round(OVERSHOOT_WINDOW / dt))
     dwell = max(int(round(SETTLED / dt)), 1)
-    centred = alive & (np.abs(d - np.asarray(road.lane_center(road.lane_of(d)))) < CENTRED)
+    centred = lc["centred"]
     # settled[i, t]: steps t - dwell + 1 .. t all centred
     run = np.zeros(d.shape[1] + 1, int)
     events = []
