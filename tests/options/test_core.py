@@ -3,6 +3,8 @@
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis.strategies import floats
 
 import optdrive
 from optdrive.options import core
@@ -48,7 +50,18 @@ def test_lane_change_targets(d, lane_left, lane_right):
     assert st.available[LR] == (abs(lane_right - d) >= OP.eps_c)
 
 
-@pytest.mark.parametrize("v, down, up", [(25.3, 24.0, 26.0), (24.0, 22.0, 26.0), (0.5, 0.0, 2.0)])
+@pytest.mark.parametrize(
+    "v, down, up",
+    [
+        (25.3, 24.0, 26.0),
+        (24.0, 22.0, 26.0),
+        (0.5, 0.0, 2.0),
+        (23.995, 22.0, 26.0),  # within eps_v of 24 counts as 24: the next multiples
+        (24.005, 22.0, 26.0),
+        (23.985, 22.0, 24.0),  # farther than eps_v: 24 is still ahead
+        (0.005, 0.0, 2.0),  # never below standstill
+    ],
+)
 def test_velocity_targets(v, down, up):
     st = status_of([{"s": 0.0, "lane": 1, "v": v}, FAR])
     assert st.v_t[VD] == pytest.approx(down) and st.v_t[VI] == pytest.approx(up)
@@ -65,12 +78,13 @@ def test_free_road_everything_available_primitives_terminate():
 
 
 def test_closing_in_on_a_slow_leader_leaves_only_braking():
-    st = status_of([{"s": 0.0, "lane": 0, "v": 30.0}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
+    # 29.5 m/s: off the grid of multiples of delta_v, where a velocity change has arrived
+    st = status_of([{"s": 0.0, "lane": 0, "v": 29.5}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
     assert st.available[E]
     assert not st.available[M] and not st.available[VI] and not st.available[VD]
     assert st.terminates[VD] and st.reason[VD] == core.UNSAFE
     # emergency targets: brake as hard as allowed, keep the lateral position
-    assert st.v_t[E] < 30.0 - 5.0
+    assert st.v_t[E] < 29.5 - 5.0
 
 
 def test_lane_change_unsafe_with_a_vehicle_alongside():
@@ -94,11 +108,28 @@ def test_too_slow_for_a_lane_change():
     assert st.terminates[LL] and st.reason[LL] == core.TOO_SLOW
 
 
-def test_targets_reached_terminate():
+def test_velocity_changes_end_on_the_grid_of_multiples():
+    """Within eps_v of a multiple of delta_v a velocity change has arrived (either
+    direction); one started there targets the next multiple, so it is open."""
     st = status_of([{"s": 0.0, "lane": 1, "v": 24.005}, FAR])
-    assert st.v_t[VD] == pytest.approx(24.0)  # the next multiple of 2 m/s below 24.005
-    assert st.terminates[VD] and st.reason[VD] == core.REACHED
-    assert not st.terminates[VI]
+    for o in (VD, VI):
+        assert st.terminates[o] and st.reason[o] == core.REACHED
+        assert st.available[o] and abs(st.v_t[o] - 24.005) > 1.9
+    st = status_of([{"s": 0.0, "lane": 1, "v": 24.5}, FAR])
+    assert not st.terminates[VD] and not st.terminates[VI]
+
+
+@given(st_v=floats(0.0, 40.0))
+@settings(max_examples=200, deadline=None)
+def test_velocity_targets_move_the_speed(st_v):
+    """From any speed the velocity changes target a multiple of delta_v at least eps_v
+    away in their direction (never one reached at once): repeated, they keep changing it."""
+    st = status_of([{"s": 0.0, "lane": 1, "v": st_v}, FAR])
+    up, down = float(st.v_t[VI]), float(st.v_t[VD])
+    assert up - st_v > OP.eps_v - 1e-5 and up % OP.delta_v == pytest.approx(0.0, abs=1e-4)
+    if st_v > OP.eps_v + 1e-5:
+        assert st_v - down > OP.eps_v - 1e-5
+    assert down >= 0.0
 
 
 @pytest.mark.parametrize("side, d, target", [(LL, 5.37, 5.4), (LR, 5.43, 5.4)])

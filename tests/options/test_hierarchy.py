@@ -146,3 +146,22 @@ def test_velocity_change_option_keeps_comfortable_acceleration():
     assert path.max() <= 22.0 + 1e-4 and abs(path[-1] - 22.0) < 0.01
     assert reason[n, 0] == core.REACHED
     np.testing.assert_allclose(d[:n], 5.4, atol=1e-3)
+
+
+@pytest.mark.parametrize("mode, up, down", [("options", VI, VD), ("combined", 4 * 3, 4 * 2)])
+def test_repeated_velocity_changes_keep_changing_the_speed(mode, up, down):
+    """vel_up chosen again and again on a free road climbs multiple after multiple (a
+    velocity change ends within eps_v of its multiple; one started there must target the
+    next, not the one just reached), and vel_down descends the same way. In combined mode
+    the pair is (velocity change, maintain lane): 4 i_v + i_d with i_d = 1."""
+    h = HierarchicalEnv(ROAD_ENV, mode)
+    step = jax.jit(h.step_env)
+    for action, v0, beyond in (
+        (up + (mode == "combined"), 16.0, 22.0),
+        (down + (mode == "combined"), 24.0, 18.0),
+    ):
+        hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": v0}, FAR])
+        for t in range(60):  # 6 s: at most 2 m/s^2, so at least ~10 m/s of change
+            _, hs, *_ = step(jax.random.PRNGKey(t), hs, jnp.int32(action), P)
+        v = float(hs.sim.v[0])
+        assert (v > beyond) if beyond > v0 else (v < beyond), (mode, action, v)

@@ -68,6 +68,13 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
     Inactive directions hold the current value. c'_+-1 = c_0 when the ego is off-centre (by
     more than eps_c) and its own lane's centre is the nearest one in that direction, so a
     lane change keeps one target while it crosses the lane marking (targets stay Markov).
+
+    Velocity changes target the next multiple of delta_v beyond v by more than eps_v (the
+    paper's ceil(v / delta_v - 1) delta_v and floor(v / delta_v + 1) delta_v, except within
+    eps_v of a multiple, which counts as reached): a velocity change arrives within eps_v
+    of its target, and with the paper's formula the next one in the same direction would
+    target that same multiple, be reached at once and never change the speed again (the
+    ego was stuck at the first multiple it reached). See `status` for the termination.
     """
     v, d = state.v[0], state.d[0]
     dv_lo, dv_hi, dd_lo, dd_hi = state.bounds
@@ -75,12 +82,13 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
     cr, c0, cl = lane_offsets(road, d)
     c_left = jnp.where(c0 > oparams.eps_c, c0, cl)
     c_right = jnp.where(c0 < -oparams.eps_c, c0, cr)
+    ev = oparams.eps_v
     v_t = jnp.stack(
         [
             jnp.clip(0.0, v + dv_lo, v + dv_hi),
             v,
-            jnp.ceil(v / dv - 1.0) * dv,
-            jnp.floor(v / dv + 1.0) * dv,
+            jnp.maximum(jnp.ceil((v - ev) / dv - 1.0) * dv, 0.0),
+            jnp.floor((v + ev) / dv + 1.0) * dv,
             v,
             v,
         ]
@@ -162,7 +170,11 @@ def status(
     ok = safe(road, params, oparams, state, v_t, d_t, d_max, options)
     ok = ok.at[E].set(True)  # the emergency option is always available
     v, d = state.v[0], state.d[0]
-    reached_v = jnp.abs(v_t - v) < oparams.eps_v
+    # a velocity change ends on the grid of multiples of delta_v (within eps_v): where it
+    # arrives at its target. An option runs at least one step, so one started on the grid
+    # (whose target is the next multiple, see `targets`) leaves it first.
+    on_grid = jnp.abs(v - jnp.round(v / oparams.delta_v) * oparams.delta_v) < oparams.eps_v
+    reached_v = on_grid
     reached_d = jnp.abs(d_t - d) < oparams.eps_d
     # Initiation needs |d_T - d| >= eps_c, not eps_d as in Table 1: a lane change ends
     # within eps_d, possibly more than eps_c off-centre, where the target in that direction
