@@ -4,7 +4,14 @@ import jax
 import numpy as np
 import pytest
 
-from optdrive.experiments.diagnose import REASONS, _runner, _summary, lane_change_reasons
+from optdrive.experiments.diagnose import (
+    REASONS,
+    _FirstChoice,
+    _runner,
+    _summary,
+    lane_change_reasons,
+    returns_to_go,
+)
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.sim import SimConfig
 from optdrive.sim.env import Env
@@ -25,6 +32,38 @@ def test_scripted_overtake_passes_the_slow_car_returns_right_and_beats_following
     assert o["return_mean"] > f["return_mean"]
 
 
+def test_returns_to_go_discounts_the_rest_of_the_episode():
+    r = np.array([[1.0, 1.0, 1.0, 0.0], [0.0, 0.0, 0.0, 2.0]])
+    g = returns_to_go(r, 0.5)
+    np.testing.assert_allclose(g[0], [1.75, 1.5, 1.0, 0.0])
+    np.testing.assert_allclose(g[1], [0.25, 0.5, 1.0, 2.0])
+
+
+@pytest.mark.parametrize("choice", [1, 4])  # maintain, lane_left: both open at the start
+def test_first_choice_policy_takes_its_choice_in_the_first_state_only(choice):
+    from optdrive.agents.config import AgentConfig
+    from optdrive.agents.policy import GreedyPolicy
+    from optdrive.agents.registry import make_learner
+
+    lrn = make_learner("options", AgentConfig(), OT.obs_size)
+    ls = lrn.init(jax.random.PRNGKey(3))
+    params = OT.default_params
+    obs, hs = HE.reset(jax.random.PRNGKey(0), params)
+    assert bool(hs.mask[choice])
+    key = jax.random.PRNGKey(1)
+    first, greedy = _FirstChoice(lrn), GreedyPolicy(lrn)
+    greedy_now = int(greedy.act(key, hs, obs, ls, params))
+    other = 4 if greedy_now != 4 else 1
+    assert int(first.act(key, hs, obs, (ls, choice), params)) == choice
+    assert int(first.act(key, hs, obs, (ls, other), params)) == other
+    later = hs.replace(sim=hs.sim.replace(t=hs.sim.t + 5))
+    assert int(first.act(key, later, obs, (ls, other), params)) == greedy_now
+    closed = hs.replace(mask=hs.mask.at[other].set(False))  # not open: the greedy choice
+    assert int(first.act(key, closed, obs, (ls, other), params)) == int(
+        greedy.act(key, closed, obs, ls, params)
+    )
+
+
 def test_lane_change_reasons_name_the_speed_bound_behind_a_close_slow_leader():
     """At the benchmark's start (80 m behind the 20 m/s car at 30 m/s) the ego must brake:
     lane_left fails on the speed bound now (v_T = v), lane_right has no lane."""
@@ -42,7 +81,11 @@ def test_lane_change_reasons_name_the_speed_bound_behind_a_close_slow_leader():
 def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
     """Section 4 on a tiny options run: counts per seed agree with episodes.csv, one row
     of Q-values (seeds x e, m, ll, lr) per evaluated episode."""
-    from optdrive.experiments.diagnose import lane_changes_in_training, lateral_q
+    from optdrive.experiments.diagnose import (
+        critic_against_returns,
+        lane_changes_in_training,
+        lateral_q,
+    )
     from optdrive.train.logs import read_csv
     from optdrive.train.run import train_run
     from tests.train.conftest import tiny
@@ -55,6 +98,14 @@ def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
         mine = [r for r in rows if int(r["seed"]) == int(seed)]
         assert s["all"][0] == sum(int(r["lc_started_explore"]) for r in mine)
         assert s["all"][1] == sum(int(r["lc_started_greedy"]) for r in mine)
+    c = critic_against_returns(out, episodes=2, steps=60, horizon=20)
+    for where in ("overtaking", "training"):
+        share = np.asarray(c[where]["open_share"])  # (seeds, 6)
+        assert share.shape == (2, 6) and (share[:, 0] == 1.0).all()  # emergency: always
+        mc = np.asarray(c[where]["mc"])
+        assert np.isfinite(mc[share > 0]).all() and np.isnan(mc[share == 0]).all()
+        assert (np.abs(mc[share > 0]) <= 60).all()  # |r| <= 1 for 60 steps
+    assert np.isfinite(c["training"]["greedy_v_minus_return"]).all()
     q = lateral_q(out)
     assert q["episodes"] == [0, 1, 2, 3]
     assert np.asarray(q["q"]).shape == (4, 2, 4)

@@ -195,6 +195,11 @@ class Learner:
         c_t, a_t = every(step, cfg.target_stride, target_step, (ls.critic_target, ls.actor_target))
         return LearnerState(critic, c_t, critic_opt, actor, a_t, actor_opt), la
 
+    def choice_values(self, ls: LearnerState, obs):
+        """q_1(s, .) (n,) of twin 1 for every master choice, the continuous part (if any)
+        at the actor's mu(s): the values the greedy policy compares (diagnostics)."""
+        raise NotImplementedError
+
     def greedy(self, ls: LearnerState, obs, mask):
         """The greedy master policy (eps = sigma = 0: no draws needed)."""
         u = jnp.full(self.noise_width, 0.5, jnp.float32)

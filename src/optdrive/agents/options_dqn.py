@@ -44,6 +44,9 @@ class OptionsDQN(Learner):
         q = self.qnet.apply(first_twin(ls.critic), obs)
         return jnp.zeros(0, jnp.float32), epsilon_greedy(u_pick, u_coin, q, mask, eps)
 
+    def choice_values(self, ls, obs):
+        return self.qnet.apply(first_twin(ls.critic), obs)
+
     def critic_target(self, ls, b):
         q_online = self.qnet.apply(first_twin(ls.critic), b["next_obs"])
         q_target = apply_twins(self.qnet, ls.critic_target, b["next_obs"])

@@ -56,6 +56,9 @@ class PDQN(Learner):
         q = self.critic.apply(first_twin(ls.critic), obs, v)
         return v, epsilon_greedy(u_pick, u_coin, q, mask, eps)
 
+    def choice_values(self, ls, obs):
+        return self.critic.apply(first_twin(ls.critic), obs, self.actor.apply(ls.actor, obs))
+
     def critic_target(self, ls, b, noise):
         v_next = smoothed_target_action(
             noise["target"], self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg

@@ -41,6 +41,10 @@ class TD3(Learner):
         mu = self.actor.apply(ls.actor, obs)
         return truncated_gaussian(u_cont, mu, sigma), jnp.zeros((), jnp.int32)
 
+    def choice_values(self, ls, obs):
+        q = self.critic.apply(first_twin(ls.critic), obs, self.actor.apply(ls.actor, obs))
+        return jnp.reshape(q, (1,))
+
     def critic_target(self, ls, b, noise):
         a_next = smoothed_target_action(
             noise["target"], self.actor.apply(ls.actor_target, b["next_obs"]), self.cfg

@@ -29,6 +29,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,7 +40,7 @@ import tyro
 
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.rollout import rollout
+from optdrive.rollout import rollout, rollouts
 from optdrive.rollout.metrics import episode_metrics
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density
@@ -197,7 +198,6 @@ def lateral_q(run_dir: Path) -> dict:
     options: Q of the single options e, m, ll, lr; combined: for each lateral option the
     best longitudinal partner (max over O_v); hybrid: Q(s, (mu(s), o_d)).
     """
-    from optdrive.agents.base import first_twin
     from optdrive.options.core import LATERAL
     from optdrive.options.modes import N_LAT
     from optdrive.train.policy import Run
@@ -214,15 +214,13 @@ def lateral_q(run_dir: Path) -> dict:
         run = Run.load(run_dir, str(ep))
         lrn, ls = run.learner, run.params
 
-        def q_of(critic, actor, lrn=lrn):
-            if cfg.setup == "hybrid":
-                return lrn.critic.apply(first_twin(critic), obs, lrn.actor.apply(actor, obs))
-            q = lrn.qnet.apply(first_twin(critic), obs)
+        def q_of(ls, lrn=lrn):
+            q = lrn.choice_values(ls, obs)
             if cfg.setup == "combined":
                 return q.reshape(-1, N_LAT).max(axis=0)  # modes.combined_index
-            return q[jnp.asarray(LATERAL)]
+            return q[jnp.asarray(LATERAL)] if cfg.setup == "options" else q
 
-        q = np.asarray(jax.vmap(q_of)(ls.critic, ls.actor))  # (seeds, 4)
+        q = np.asarray(jax.vmap(q_of)(ls))  # (seeds, 4)
         out["q"].append(q.tolist())
     if cfg.setup == "options":
         open_lat = mask[np.asarray(LATERAL)]
@@ -234,6 +232,93 @@ def lateral_q(run_dir: Path) -> dict:
     q = np.asarray(out["q"])  # (evals, seeds, 4)
     others = np.where(np.arange(4) == 2, -np.inf, np.where(open_lat, q, -np.inf)).max(axis=-1)
     out["ll_minus_best_other"] = (q[..., 2] - others).mean(axis=1).tolist()
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _FirstChoice:
+    """A learner's greedy policy, except that in the first state it takes the master
+    choice `params[1]` where that is open (policy params: (learner state, choice))."""
+
+    learner: object
+
+    @property
+    def mode(self) -> str:
+        return self.learner.setup
+
+    def act(self, key, hs, obs, params, env_params):
+        ls, choice = params
+        a_cont, a_disc = self.learner.greedy(ls, obs, hs.mask)
+        first = (hs.sim.t == 0) & hs.mask[choice]
+        return self.learner.master(a_cont, jnp.where(first, choice, a_disc))
+
+
+def returns_to_go(reward, gamma: float):
+    """G_t = sum_k gamma^k r_{t+k} (..., T) of rewards (..., T) (0 after an episode's end)."""
+    out = np.zeros_like(reward, dtype=np.float64)
+    acc = np.zeros(reward.shape[:-1])
+    for t in range(reward.shape[-1] - 1, -1, -1):
+        acc = reward[..., t] + gamma * acc
+        out[..., t] = acc
+    return out
+
+
+def critic_against_returns(
+    run_dir: Path, episodes: int = 8, steps: int = 1000, horizon: int = 500
+) -> dict:
+    """Is the critic wrong, or the greedy policy that follows a choice? Per seed of a
+    run's final parameters, Q(s0, c) against the Monte-Carlo return of "c first, then
+    greedy" for every master choice c open in the first state: at the overtaking
+    benchmark's start (deterministic: one episode) and from `episodes` initial states
+    of the training traffic; and along greedy episodes of the training traffic the mean
+    of V(s_t) - G_t (V the greedy choice's Q) over t < horizon (the rest of the return
+    beyond `steps` is at most gamma^(steps - horizon) / (1 - gamma) of it).
+    """
+    from optdrive.train.policy import Run
+
+    run = Run.load(run_dir, "final")
+    lrn, gamma = run.learner, run.config.agent.gamma
+    policy = _FirstChoice(lrn)
+    n = lrn.n_choices
+    out = {"setup": run.config.setup, "choices": n, "steps": steps, "horizon": horizon}
+    for where, scenario, eps in (("overtaking", "overtaking", 1), ("training", "random", episodes)):
+        he = run.env(scenario)
+        params = he.default_params
+
+        def one(ls, choice, key, he=he, params=params, eps=eps):
+            def probe(hs, p):
+                obs = he.env.observe(hs.sim, p)
+                return {"q": lrn.choice_values(ls, obs), "mask": hs.mask}
+
+            return rollouts(
+                he, policy, key, steps, eps, params=params, policy_params=(ls, choice), probe=probe
+            )
+
+        fn = jax.jit(jax.vmap(jax.vmap(one, (None, 0, None)), (0, None, None)))
+        tr = jax.device_get(fn(run.params, jnp.arange(n), jax.random.PRNGKey(1)))
+        q0, open0 = tr.probe["q"][..., 0, :], tr.probe["mask"][..., 0, :]  # (S, n, E, n)
+        g = returns_to_go(tr.reward, gamma)  # (S, n, E, T)
+        idx = np.arange(n)
+        q_own = q0[:, idx, :, idx].transpose(1, 0, 2)  # (S, n, E): Q(s0, c)
+        is_open = open0[:, idx, :, idx].transpose(1, 0, 2)
+        with np.errstate(invalid="ignore"):
+            cnt = is_open.sum(-1)
+            q_mean = np.where(cnt > 0, (q_own * is_open).sum(-1) / np.maximum(cnt, 1), np.nan)
+            mc = np.where(cnt > 0, (g[..., 0] * is_open).sum(-1) / np.maximum(cnt, 1), np.nan)
+        entry = {
+            "open_share": (cnt / eps).tolist(),
+            "q": np.round(q_mean, 3).tolist(),
+            "mc": np.round(mc, 3).tolist(),
+        }
+        if where == "training":
+            # greedy episodes: the rollouts of a choice that is never open in s0 are the
+            # greedy policy's own (its first choice is the greedy one)
+            q, mask = tr.probe["q"], tr.probe["mask"]  # (S, n, E, T, n)
+            v = np.where(mask, q, -np.inf).max(-1)
+            alive = tr.alive[..., :horizon]
+            gap = ((v - g)[..., :horizon] * alive).sum((-1, -2)) / alive.sum((-1, -2))
+            entry["greedy_v_minus_return"] = np.round(gap.mean(-1), 3).tolist()  # (S,)
+        out[where] = entry
     return out
 
 
@@ -413,6 +498,7 @@ def run(cfg: Diagnose) -> dict:
             "lane_changes": lane_changes_in_training(r),
             "lateral_q": lateral_q(r),
             "against_idm": against_idm(r),
+            "critic_against_returns": critic_against_returns(r),
         }
         for r in cfg.runs
     }
@@ -425,6 +511,34 @@ def run(cfg: Diagnose) -> dict:
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def critic_markdown(c: dict) -> list[str]:
+    """Section 5 of one run: Q(s0, c) against "c first, then greedy" (mean over seeds)."""
+    from optdrive.options.modes import get_mode
+
+    names = get_mode(c["setup"]).choice_names
+    ln = ["", "Critic against Monte-Carlo returns (final policy, mean over seeds; "]
+    ln[-1] += f"gamma-discounted over {c['steps']} steps): Q(s0, c) and the return of "
+    ln[-1] += "c first, then greedy, for each choice c open in the first state:"
+    for where in ("overtaking", "training"):
+        e = c[where]
+        q, mc, share = (np.asarray(e[k], np.float64) for k in ("q", "mc", "open_share"))
+        what = "overtaking benchmark start" if where == "overtaking" else "training traffic"
+        ln += ["", f"*{where}* ({what}):", ""]
+        ln += ["| choice | open | Q(s0, c) | return | Q - return |", "|---|---|---|---|---|"]
+        with warnings.catch_warnings():  # all-NaN columns: choices never open
+            warnings.simplefilter("ignore", RuntimeWarning)
+            qm, mm, sm = np.nanmean(q, 0), np.nanmean(mc, 0), share.mean(0)
+        for i, name in enumerate(names):
+            if sm[i] > 0:
+                ln.append(
+                    f"| {name} | {_pct(sm[i])} | {qm[i]:.2f} | {mm[i]:.2f} | {qm[i] - mm[i]:+.2f} |"
+                )
+        if "greedy_v_minus_return" in e:
+            gaps = ", ".join(f"{x:+.2f}" for x in e["greedy_v_minus_return"])
+            ln += ["", f"Along greedy episodes, mean V(s_t) - G_t per seed: {gaps}"]
+    return ln
 
 
 def write_markdown(res: dict, path: Path) -> None:
@@ -503,6 +617,8 @@ def write_markdown(res: dict, path: Path) -> None:
             ("learned_on_overtaking", "learned, overtaking benchmark"),
         ):
             ln.append(f"| {label} | " + " | ".join(str(a[name][k]) for k in DRIVE_KEYS) + " |")
+        if "critic_against_returns" in e:
+            ln += critic_markdown(e["critic_against_returns"])
     path.write_text("\n".join(ln) + "\n")
 
 

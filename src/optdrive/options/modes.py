@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from optdrive.options.core import LATERAL, LONGITUDINAL, N_OPTIONS
+from optdrive.options.core import LATERAL, LONGITUDINAL, N_OPTIONS, OPTION_NAMES
 
 N_LAT = len(LATERAL)
 
@@ -52,6 +52,21 @@ class Mode:
     def discrete(self) -> bool:
         """Whether the master makes a discrete choice (an option or a pair of them)."""
         return self.name != "continuous"
+
+    @property
+    def choice_names(self) -> tuple[str, ...]:
+        """A name per entry of the action mask: options 'lane_left', combined
+        'vel_up+lane_left' (O_v[i_v]+O_d[i_d]), hybrid 'mu+lane_left', continuous 'mu'."""
+        if self.name == "continuous":
+            return ("mu",)
+        if self.name == "options":
+            return OPTION_NAMES
+        if self.name == "hybrid":
+            return tuple(f"mu+{OPTION_NAMES[o]}" for o in LATERAL)
+        pairs = (combined_pair(a) for a in range(self.n_choices))
+        return tuple(
+            f"{OPTION_NAMES[LONGITUDINAL[i]]}+{OPTION_NAMES[LATERAL[j]]}" for i, j in pairs
+        )
 
     def master(self, a_cont, a_disc):
         """Stored pair (a_cont (C,), a_disc ()) -> the master action of HierarchicalEnv."""
