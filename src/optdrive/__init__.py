@@ -7,7 +7,15 @@ _xla.tune_cpu()  # before anything here can start JAX's backend (see optdrive.ru
 from optdrive.sim import Env, EnvParams, SimConfig, SimState, make  # noqa: E402
 
 __version__ = "0.1.0"
-__all__ = ["Env", "EnvParams", "SimConfig", "SimState", "make", "__version__"]
+__all__ = ["Env", "EnvParams", "SimConfig", "SimState", "load_pretrained", "make", "__version__"]
+
+
+def load_pretrained(name: str):
+    """The trained policy of setup `name` shipped with the package, as a one-seed
+    `optdrive.train.Run` (see optdrive.train.pretrained)."""
+    from optdrive.train.pretrained import load_pretrained as load
+
+    return load(name)
 
 
 def _register() -> None:

@@ -51,9 +51,25 @@ class Render:
     run: Path | None = None
     """Render the trained policy of this run directory (then --policy and --mode are
     ignored; road and vehicle count come from the run)."""
+    pretrained: str | None = None
+    """Render the trained policy of this setup shipped with the package (instead of
+    --run; `optdrive.load_pretrained`)."""
     which: str = "best"
     """With --run: 'best' (the paper's selection rule), 'final' (seed 0 of the final
     parameters) or an evaluated episode number (seed 0)."""
+
+
+def _trained(run_dir: Path | None, pretrained: str | None, which: str):
+    """(Run, its name) of --run DIR (with --which) or --pretrained SETUP (one of them)."""
+    if (run_dir is None) == (pretrained is None):
+        raise ValueError("run / pretrained: give exactly one of a run directory and --pretrained")
+    if pretrained is not None:
+        from optdrive.train.pretrained import load_pretrained
+
+        return load_pretrained(pretrained), f"pretrained {pretrained}"
+    from optdrive.train.policy import Run
+
+    return Run.load(run_dir, which), f"{run_dir} ({which})"
 
 
 def render(cmd: Render) -> dict:
@@ -69,12 +85,9 @@ def render(cmd: Render) -> dict:
 
     if cmd.steps < 1:
         raise ValueError(f"steps={cmd.steps}: must be >= 1")
-    if cmd.run is not None:
-        from optdrive.train.policy import Run
-
-        run = Run.load(cmd.run, cmd.which)
+    if cmd.run is not None or cmd.pretrained is not None:
+        run, name = _trained(cmd.run, cmd.pretrained, cmd.which)
         he, policy, pparams = run.env(cmd.scenario), run.policy, run.seed_params(0)
-        name = f"{cmd.run} ({cmd.which})"
     else:
         sim = SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario)
         env = Env(sim)
@@ -149,8 +162,11 @@ def train(argv: list[str]) -> dict:
 class Evaluate:
     """Evaluate a trained run on a scenario at a fixed traffic density."""
 
-    run: tyro.conf.Positional[Path]
-    """Run directory."""
+    run: tyro.conf.Positional[Path | None] = None
+    """Run directory (or --pretrained)."""
+    pretrained: str | None = None
+    """Evaluate the trained policy of this setup shipped with the package instead of a
+    run directory (`optdrive.load_pretrained`)."""
     scenario: str = "random"
     """'random' traffic, 'overtaking' (one slower vehicle ahead) or 'cut_in'."""
     density: float | None = None
@@ -173,12 +189,10 @@ class Evaluate:
 def evaluate(cmd: Evaluate) -> dict:
     import numpy as np
 
-    from optdrive.train.policy import Run
-
     if cmd.episodes < 1 or cmd.steps < 0:
         bad = "episodes" if cmd.episodes < 1 else "steps"
         raise ValueError(f"{bad}={getattr(cmd, bad)}: must be >= {1 if bad == 'episodes' else 0}")
-    run = Run.load(cmd.run, cmd.which)
+    run, name = _trained(cmd.run, cmd.pretrained, cmd.which)
     cfg, seeds = run.config, run.seeds
     m = run.evaluate(
         cmd.scenario, cmd.density, cmd.episodes, cmd.steps or None, cmd.policy, cmd.seed
@@ -186,7 +200,7 @@ def evaluate(cmd: Evaluate) -> dict:
     per_seed = {k: np.asarray(v, np.float64).mean(axis=1).tolist() for k, v in m.items()}
     per_seed["collisions"] = np.asarray(m["collisions"]).sum(axis=1).tolist()
     out = {
-        "run": str(cmd.run),
+        "run": name,
         "setup": cfg.setup,
         "which": cmd.which,
         "policy": cmd.policy,
@@ -200,7 +214,7 @@ def evaluate(cmd: Evaluate) -> dict:
         print(json.dumps(out))
     else:
         keys = ["return", "reward_mean", "speed_mean", "right_lane_share", "collisions"]
-        print(f"{cfg.setup} ({cmd.which}, {cmd.policy}) on {cmd.scenario}, density {cmd.density}")
+        print(f"{cfg.setup} ({name}, {cmd.policy}) on {cmd.scenario}, density {cmd.density}")
         print(f"{'seed':>5}" + "".join(f"{k:>18}" for k in keys))
         for i, s in enumerate(seeds):
             print(f"{s:>5}" + "".join(f"{per_seed[k][i]:>18.4g}" for k in keys))
@@ -221,7 +235,7 @@ class Reproduce:
     budget: Literal["quick", "paper", "tiny"] = "quick"
     """quick: 3 seeds x 30 episodes of 1000 steps on light traffic (minutes on a laptop);
     paper: 10 seeds x 300 episodes of 5000 steps, the paper's hyperparameters; tiny: a
-    smoke test of the pipeline (about a minute; it learns nothing)."""
+    smoke test of the pipeline (about 4 minutes on 2 cores; it learns nothing)."""
     out: Path = Path("runs/reproduce")
     """Output folder (created; holding a sweep, it is resumed)."""
     executor: Literal["local", "ray", "inline"] = "local"
@@ -309,7 +323,7 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
     return f"optdrive {cmd}: interrupted"
 
 
-COMMANDS = ("reproduce", "train", "evaluate", "render", "bench")
+COMMANDS = ("reproduce", "train", "evaluate", "render", "bench", "export-pretrained")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -345,6 +359,12 @@ def _run(cmd: str, rest: list[str]) -> None:
         )
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
+    elif cmd == "export-pretrained":
+        from optdrive.experiments import pretrained
+
+        pretrained.main(
+            tyro.cli(pretrained.ExportPretrained, args=rest, prog="optdrive export-pretrained")
+        )
     else:
         print(f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)

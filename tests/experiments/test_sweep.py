@@ -200,3 +200,49 @@ def test_resuming_another_sweep_is_refused_and_changes_nothing(local_sweep):
     with pytest.raises(ValueError, match=r"train\.seeds \(sweep: 2, given: 3\)"):
         run_units(other, out, executor="inline", echo=quiet)
     assert (out / "sweep.json").read_bytes() == before
+
+
+def test_the_selected_policy_ships_loads_and_drives_as_recorded(local_sweep, tmp_path, monkeypatch):
+    """export_sweep writes the selected seed and evaluation; the shipped copy loads as a
+    one-seed Run, reaches the scores recorded with it, drives a Gymnasium env, and the
+    CLI evaluates it by name."""
+    import gymnasium
+
+    from optdrive import cli
+    from optdrive.experiments.pretrained import export_sweep
+    from optdrive.train import pretrained
+
+    out, data = local_sweep
+    metas = export_sweep(out, tmp_path)
+    sel = data["training"]["options"]["selected"]
+    m = metas["options"]
+    assert m["seed"] == sel["seed"] and m["source"]["selected"]["episode"] == sel["episode"]
+    assert m["source"]["budget"] == "tiny" and "trained_at_commit" in m["source"]
+    assert pretrained.available(tmp_path) == ["options"]
+    run = pretrained.load_pretrained("options", tmp_path)
+    assert run.seeds == [0] and run.config.first_seed == sel["seed"]
+    assert pretrained.record_scores(run) == m["scores"]
+    assert m["scores"]["overtaking"]["collisions"] == 0
+    with pytest.raises(ValueError, match="shipped policies are \\['options'\\]"):
+        pretrained.load_pretrained("hybrid", tmp_path)
+
+    cfg = run.config
+    env = gymnasium.make(
+        "optdrive/Highway-v0",
+        mode=cfg.setup,
+        road=cfg.road,
+        n_vehicles=cfg.n_vehicles,
+        params=run.env_params(),
+    )
+    obs, info = env.reset(seed=0)
+    for _ in range(5):
+        a = run.gym_action(obs, info["action_mask"])
+        assert env.action_space.contains(a) and info["action_mask"][a]
+        obs, _, term, trunc, info = env.step(a)
+        assert not term
+
+    monkeypatch.setattr(pretrained, "PRETRAINED_DIR", tmp_path)
+    res = cli.evaluate(cli.Evaluate(pretrained="options", episodes=1, steps=50))
+    assert res["run"] == "pretrained options" and res["seeds"] == [0]
+    with pytest.raises(ValueError, match="exactly one"):
+        cli.evaluate(cli.Evaluate(run=out, pretrained="options"))

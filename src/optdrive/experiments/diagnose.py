@@ -397,6 +397,9 @@ class Diagnose:
     seed: int = 0
     runs: tuple[Path, ...] = ()
     """Training unit folders to read lane changes and Q-values from (section 4)."""
+    runs_only: bool = False
+    """Measure the training runs only (sections 4 and 5), not the scripted drivers,
+    availability and traffic (sections 1-3, which do not depend on the runs)."""
 
 
 def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256) -> dict:
@@ -422,6 +425,15 @@ def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256
     }
 
 
+def _run_section(r: Path) -> dict:
+    return {
+        "lane_changes": lane_changes_in_training(r),
+        "lateral_q": lateral_q(r),
+        "against_idm": against_idm(r),
+        "critic_against_returns": critic_against_returns(r),
+    }
+
+
 def run(cfg: Diagnose) -> dict:
     key = jax.random.PRNGKey(cfg.seed)
     k_ot, k_train, k_dens, k_traffic = jax.random.split(key, 4)
@@ -434,6 +446,9 @@ def run(cfg: Diagnose) -> dict:
         )
 
     result = {"config": {k: plain(v) for k, v in vars(cfg).items()}}
+    if cfg.runs_only:
+        result["runs"] = {str(r): _run_section(r) for r in cfg.runs}
+        return result
 
     # 1a. the overtaking benchmark
     ot_env = Env(SimConfig(scenario="overtaking", n_vehicles=4))
@@ -493,15 +508,7 @@ def run(cfg: Diagnose) -> dict:
             "availability_following": _availability(rows),
         }
 
-    result["runs"] = {
-        str(r): {
-            "lane_changes": lane_changes_in_training(r),
-            "lateral_q": lateral_q(r),
-            "against_idm": against_idm(r),
-            "critic_against_returns": critic_against_returns(r),
-        }
-        for r in cfg.runs
-    }
+    result["runs"] = {str(r): _run_section(r) for r in cfg.runs}
     result["traffic"] = {
         "training": traffic_speeds("circuit", train_params, n, k_traffic),
         "overtaking_benchmark_slow_car_below_limit": float(base.speed_limit - 20.0),
@@ -544,7 +551,15 @@ def critic_markdown(c: dict) -> list[str]:
 def write_markdown(res: dict, path: Path) -> None:
     ln = ["# Diagnosis: why the option policies do not overtake", ""]
     ln += ["`python -m optdrive.experiments.diagnose`; every number is in diagnosis.json.", ""]
-    ln += ["## 1. Scripted option sequences (options mode), return with gamma = 0.99", ""]
+    if "overtaking" in res:
+        ln += _scripted_markdown(res)
+    for r, e in res.get("runs", {}).items():
+        ln += _run_markdown(r, e)
+    path.write_text("\n".join(ln) + "\n")
+
+
+def _scripted_markdown(res: dict) -> list[str]:
+    ln = ["## 1. Scripted option sequences (options mode), return with gamma = 0.99", ""]
     ln += [
         "| where | script | return | reward / step | lane changes | lane-change option steps "
         "| collisions |"
@@ -591,35 +606,39 @@ def write_markdown(res: dict, path: Path) -> None:
         f"the limit: {_pct(fo['steps_behind_leader_below_limit_by_5'])}; >= 10 m/s below: "
         f"{_pct(fo['steps_behind_leader_below_limit_by_10'])}",
     ]
-    for r, e in res.get("runs", {}).items():
-        q = e["lateral_q"]
-        ln += ["", f"## 4. Training run `{Path(r).name}` ({q['setup']})", ""]
-        ln += ["Lane changes per seed (started by exploring / greedy choices, completed):", ""]
-        for seed, s in e["lane_changes"]["seeds"].items():
-            a, b = s["all"], s["last_third"]
-            ln.append(
-                f"- seed {seed}: all episodes {a[0]} / {a[1]} started, {a[2]} completed; "
-                f"last third {b[0]} / {b[1]}, {b[2]}"
-            )
-        opened = ", ".join(k for k, v in q["open_at_start"].items() if v)
-        ln += ["", f"Q at the overtaking start state (open there: {opened}), mean over seeds:", ""]
-        ln += ["| episode | " + " | ".join(LATERAL_NAMES) + " | lane_left - best other |"]
-        ln += ["|---" * 6 + "|"]
-        for ep, qs, gap in zip(q["episodes"], q["q"], q["ll_minus_best_other"], strict=True):
-            m = np.mean(np.asarray(qs), axis=0)
-            ln.append(f"| {ep} | " + " | ".join(f"{x:.2f}" for x in m) + f" | {gap:+.3f} |")
-        a = e["against_idm"]
-        ln += ["", f"Final policy (per seed) against IDM/MOBIL, traffic mix `{a['traffic']}`:", ""]
-        ln += ["| driver, where | " + " | ".join(DRIVE_KEYS) + " |", "|---" * 6 + "|"]
-        for name, label in (
-            ("learned_on_training_traffic", "learned, training traffic"),
-            ("idm_on_training_traffic", "IDM/MOBIL, training traffic"),
-            ("learned_on_overtaking", "learned, overtaking benchmark"),
-        ):
-            ln.append(f"| {label} | " + " | ".join(str(a[name][k]) for k in DRIVE_KEYS) + " |")
-        if "critic_against_returns" in e:
-            ln += critic_markdown(e["critic_against_returns"])
-    path.write_text("\n".join(ln) + "\n")
+    return ln
+
+
+def _run_markdown(r: str, e: dict) -> list[str]:
+    ln = []
+    q = e["lateral_q"]
+    ln += ["", f"## 4. Training run `{Path(r).name}` ({q['setup']})", ""]
+    ln += ["Lane changes per seed (started by exploring / greedy choices, completed):", ""]
+    for seed, s in e["lane_changes"]["seeds"].items():
+        a, b = s["all"], s["last_third"]
+        ln.append(
+            f"- seed {seed}: all episodes {a[0]} / {a[1]} started, {a[2]} completed; "
+            f"last third {b[0]} / {b[1]}, {b[2]}"
+        )
+    opened = ", ".join(k for k, v in q["open_at_start"].items() if v)
+    ln += ["", f"Q at the overtaking start state (open there: {opened}), mean over seeds:", ""]
+    ln += ["| episode | " + " | ".join(LATERAL_NAMES) + " | lane_left - best other |"]
+    ln += ["|---" * 6 + "|"]
+    for ep, qs, gap in zip(q["episodes"], q["q"], q["ll_minus_best_other"], strict=True):
+        m = np.mean(np.asarray(qs), axis=0)
+        ln.append(f"| {ep} | " + " | ".join(f"{x:.2f}" for x in m) + f" | {gap:+.3f} |")
+    a = e["against_idm"]
+    ln += ["", f"Final policy (per seed) against IDM/MOBIL, traffic mix `{a['traffic']}`:", ""]
+    ln += ["| driver, where | " + " | ".join(DRIVE_KEYS) + " |", "|---" * 6 + "|"]
+    for name, label in (
+        ("learned_on_training_traffic", "learned, training traffic"),
+        ("idm_on_training_traffic", "IDM/MOBIL, training traffic"),
+        ("learned_on_overtaking", "learned, overtaking benchmark"),
+    ):
+        ln.append(f"| {label} | " + " | ".join(str(a[name][k]) for k in DRIVE_KEYS) + " |")
+    if "critic_against_returns" in e:
+        ln += critic_markdown(e["critic_against_returns"])
+    return ln
 
 
 def main(argv=None) -> dict:

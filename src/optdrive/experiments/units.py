@@ -38,6 +38,32 @@ def finished(out: Path, unit: Unit) -> dict | None:
         ) from None
 
 
+def code_commit() -> str | None:
+    """The git commit of the optdrive source that runs ('+dirty' with uncommitted changes
+    to tracked files), or None outside a git checkout: recorded with every unit."""
+    import subprocess
+
+    src = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(src), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(src), "status", "--porcelain", "-uno", "--", "."],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
 def run_dir(out: Path, setup: str, g: int) -> Path:
     return Path(out) / TRAIN_DIR / f"{setup}-g{g}"
 
@@ -58,7 +84,12 @@ def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None
         result = _test_idm(out, sw)
     else:
         result = _test_learned(out, sw, unit.setup)
-    result = {"unit": unit.name, **result, "unit_wall_s": time.perf_counter() - t0}
+    result = {
+        "unit": unit.name,
+        **result,
+        "unit_wall_s": time.perf_counter() - t0,
+        "commit": code_commit(),
+    }
     path = marker(out, unit)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(result, indent=2))

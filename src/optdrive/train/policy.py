@@ -7,6 +7,7 @@ with the highest average evaluation reward is the run's policy.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +98,31 @@ class Run:
     @property
     def policy(self) -> GreedyPolicy:
         return GreedyPolicy(self.trainer.learner)
+
+    @functools.cached_property
+    def _greedy(self):
+        return jax.jit(self.learner.greedy)
+
+    def gym_action(self, obs, action_mask=None, i: int = 0):
+        """The greedy action of the i-th loaded seed for a Gymnasium observation, in the
+        Gymnasium env's action format (`optdrive.gym.action_space`): an array (2,) in the
+        continuous mode, an int for options / combined, (array (1,), int) for hybrid.
+        action_mask: info["action_mask"] (required outside the continuous mode)."""
+        mode = self.learner.mode
+        if action_mask is None:
+            if mode.discrete:
+                raise ValueError(f"action_mask: required in mode {mode.name!r}")
+            action_mask = np.ones(1, bool)
+        mask = np.asarray(action_mask, bool)
+        if mask.shape != (mode.n_choices,):
+            raise ValueError(
+                f"action_mask: shape {mask.shape}, mode {mode.name!r} has {mode.n_choices}"
+            )
+        a_cont, a_disc = self._greedy(self.seed_params(i), np.asarray(obs, np.float32), mask)
+        a_cont = np.asarray(a_cont, np.float32)
+        if not mode.discrete:
+            return a_cont
+        return int(a_disc) if mode.cont_dim == 0 else (a_cont, int(a_disc))
 
     def seed_params(self, i: int = 0) -> LearnerState:
         """The parameters of the i-th loaded seed (leaves without the seed axis)."""

@@ -1,0 +1,77 @@
+"""Ship a finished reproduction's selected policies with the package.
+
+    optdrive export-pretrained --sweep runs/paper        # -> src/optdrive/pretrained/
+
+For every setup of the sweep: the seed and evaluation the paper's selection rule picked
+(`units.select`, the one its tests used) become `optdrive/pretrained/<setup>/` (see
+`optdrive.train.pretrained`), with the sweep's budget, the commit its training ran at and
+the scores recorded with the exported parameters.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from optdrive.experiments.config import Sweep
+from optdrive.experiments.units import Unit, code_commit, finished, run_dir, select
+from optdrive.train.pretrained import PRETRAINED_DIR, export
+
+
+def export_sweep(out: Path, dest: Path | None = None, setups=None) -> dict:
+    """Export the selected policy of each of `setups` (default: all the sweep's) from the
+    finished sweep in `out` to `dest`/<setup>. Returns {setup: meta}."""
+    out, dest = Path(out), PRETRAINED_DIR if dest is None else Path(dest)
+    path = out / "sweep.json"
+    if not path.exists():
+        raise ValueError(f"sweep={out}: no sweep here (sweep.json missing)")
+    sw = Sweep.from_dict(json.loads(path.read_text()))
+    setups = list(setups or sw.setups)
+    unknown = [s for s in setups if s not in sw.setups]
+    if unknown:
+        raise ValueError(f"setups={unknown}: not in the sweep's {list(sw.setups)}")
+    from optdrive.train.policy import Run
+
+    metas = {}
+    for s in setups:
+        units = [Unit("train", s, g) for g in range(sw.seed_groups)]
+        missing = [u.name for u in units if finished(out, u) is None]
+        if missing:
+            raise ValueError(f"sweep={out}: training units {missing} are not finished")
+        sel = select(out, sw, s)
+        run = Run.load(run_dir(out, s, sel["group"]), str(sel["episode"]))
+        local = sel["seed"] - sw.group_seeds(sel["group"]).start
+        source = {
+            "sweep": out.name,
+            "budget": sw.budget,
+            "selected": sel,
+            "trained_at_commit": finished(out, units[sel["group"]]).get("commit"),
+            "exported_at_commit": code_commit(),
+        }
+        metas[s] = export(run, local, dest / s, source)
+    return metas
+
+
+@dataclass
+class ExportPretrained:
+    """Ship a finished reproduction's selected policies with the package."""
+
+    sweep: Path
+    """A finished `optdrive reproduce` output folder."""
+    dest: Path = PRETRAINED_DIR
+    """Where the policies go (default: the package's own folder)."""
+    setups: tuple[str, ...] = ()
+    """Setups to export (default: all the sweep's)."""
+
+
+def main(cmd: ExportPretrained) -> dict:
+    metas = export_sweep(cmd.sweep, cmd.dest, cmd.setups or None)
+    for s, m in metas.items():
+        sc = m["scores"]
+        print(
+            f"{s}: seed {m['seed']}, episode {m['source']['selected']['episode']}; "
+            f"overtaking {sc['overtaking']['reward_mean']:.3f}, "
+            f"training traffic {sc['training_traffic']['reward_mean']:.3f}"
+        )
+    return metas
