@@ -59,7 +59,14 @@ def test_killed_and_resumed_run_ends_with_the_same_parameters(uninterrupted, tmp
         ra, rb = read_csv(uninterrupted / log), read_csv(out / log)
         assert [(r["episode"], r["seed"]) for r in ra] == [(r["episode"], r["seed"]) for r in rb]
         np.testing.assert_allclose([r["return"] for r in ra], [r["return"] for r in rb])
-    assert json.loads((out / "summary.json").read_text())["episodes"] == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 3
+    # the resumed process ran episode 3 only (its first, compiling) and two evaluations
+    ph = summary["phases_s"]
+    assert ph["first_episode"] > 0 and ph["episodes"] == 0.0 and ph["evaluations"] > 0
+    assert ph["checkpoints"] > 0 and ph["eval_params"] > 0
+    assert sum(ph.values()) == pytest.approx(summary["process_wall_s"])
+    assert ph["other"] >= 0
     assert sorted(p.name for p in (out / "params").iterdir()) == [
         f"ep{i:04d}.npz" for i in range(4)
     ]

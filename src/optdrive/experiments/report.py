@@ -317,6 +317,25 @@ TEST_HEAD = [
 ]
 
 
+PHASES = ("first_episode", "episodes", "evaluations", "checkpoints", "eval_params", "other")
+PHASES_NOTE = (
+    "Seconds of each unit's last process (a resumed unit: the process that finished it). "
+    "first_episode includes compiling the training episode; evaluations include compiling "
+    "the evaluation; eval_params: saving the parameters at each evaluation; other: loading, "
+    "start-up and writing the final files. Test units have no phases."
+)
+
+
+def _phase_rows(units: dict) -> list:
+    rows = []
+    for name, u in units.items():
+        ph = u.get("phases_s", {})
+        rows.append(
+            [name, _fmt(u["unit_wall_s"]), *(_fmt(ph[p]) if p in ph else "-" for p in PHASES)]
+        )
+    return rows
+
+
 def blocks(data: dict) -> list:
     """The report as blocks: ('h', level, text), ('p', text), ('table', head, rows) or
     ('img', file, alt); markdown and HTML are rendered from the same blocks."""
@@ -362,7 +381,12 @@ def blocks(data: dict) -> list:
     ]
     if "option_activity" in data["figures"]:
         b.append(("img", "figures/option_activity.png", "option activity of the selected policies"))
-    b.append(("p", "Every number here is in results.json, with the data each figure drew."))
+    b += [
+        ("h", 2, "Wall-clock by unit and phase"),
+        ("p", PHASES_NOTE),
+        ("table", ["unit", "wall (s)", *PHASES], _phase_rows(data["units"])),
+        ("p", "Every number here is in results.json, with the data each figure drew."),
+    ]
     return b
 
 
@@ -435,7 +459,11 @@ def write_report(
     data = collect(out, sw, results)
     data |= {"machine": machine(), "executor": executor, "invocation_wall_s": invocation_wall_s}
     data["sweep_wall_s"] = sweep_span(out)
-    data["units"] = {k: {"unit_wall_s": v["unit_wall_s"]} for k, v in results.items()}
+    data["units"] = {
+        k: {"unit_wall_s": v["unit_wall_s"]}
+        | ({"phases_s": v["summary"]["phases_s"]} if "phases_s" in v.get("summary", {}) else {})
+        for k, v in results.items()
+    }
     data["figures"] = figures(out, data)
     data = _finite(data)
     bl = blocks(data)

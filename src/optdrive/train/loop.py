@@ -294,7 +294,8 @@ class Trainer:
 
         callback(kind, state, metrics, extra) is called with kind 'episode' after each
         episode and 'eval' after each evaluation (extra: the evaluation index = episodes
-        done). Returns (final state, list of per-episode metrics as NumPy dicts).
+        done); metrics["wall_s"] is the wall-clock of that episode or evaluation.
+        Returns (final state, list of per-episode metrics as NumPy dicts).
         """
         ts = self.init(key) if state is None else state
         history = []
@@ -314,8 +315,10 @@ class Trainer:
 
     def _eval_and_report(self, ts, key, callback):
         n = int(ts.episode)
+        t0 = time.perf_counter()
         m = self.evaluate(ts.seeds.learner, self.eval_key(key, n))
         m = jax.tree_util.tree_map(np.asarray, m)
+        m["wall_s"] = np.asarray(time.perf_counter() - t0)  # compilation included (first)
         if callback is not None:
             callback("eval", ts, m, n)
         return m

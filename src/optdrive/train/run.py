@@ -8,7 +8,9 @@
                         last checkpoint, replaced atomically: `--resume` continues from it
   params/ep0000.npz     learner parameters of every seed at each evaluation (for selection)
   final.npz             learner parameters of every seed after the last episode
-  summary.json          written at the end: wall-clock, steps, last evaluation
+  summary.json          written at the end: wall-clock (also by phase: first episode with
+                        its compilation, episodes, evaluations, checkpoints, saved
+                        parameters, other), steps, last evaluation
 Nothing of a run is overwritten by a new run: an existing run directory needs --resume.
 """
 
@@ -73,6 +75,10 @@ class Run:
         self.evals = CsvLog(self.out / "eval.csv", EVAL_FIELDS)
         self.tb = TensorBoard(self.out / "tb", purge_step=start_episode or None)
         self.wall = wall0  # training wall-clock (s) before this process
+        # this process's wall-clock by phase (s): what a profile of the unit starts from
+        self.phases = {"first_episode": 0.0, "episodes": 0.0, "evaluations": 0.0}
+        self.phases |= {"checkpoints": 0.0, "eval_params": 0.0}
+        self.first = True
         self.last_eval = None
         self.bar = None
         if progress:
@@ -88,7 +94,10 @@ class Run:
         c = self.c
         env_steps = n * c.episode_steps
         if kind == "episode":
-            self.wall += float(m.pop("wall_s"))
+            dt = float(m.pop("wall_s"))
+            self.wall += dt
+            self.phases["first_episode" if self.first else "episodes"] += dt
+            self.first = False
             head = {"episode": n, "env_steps": env_steps, "wall_s": self.wall}
             self.episodes.write(_per_seed_rows(head, m, c.seeds))
             self.tb.scalars("train", m, env_steps)
@@ -100,8 +109,11 @@ class Run:
                     text += f", eval {self.last_eval['reward_mean']:.3f}"
                 self.bar.set_postfix_str(text)
             if n % c.checkpoint_every == 0 or n == c.episodes:
+                t0 = time.perf_counter()
                 self.save_checkpoint(ts)
+                self.phases["checkpoints"] += time.perf_counter() - t0
         else:
+            self.phases["evaluations"] += float(m.pop("wall_s"))
             ret = m["return"]  # (R, E)
             agg = {k: np.asarray(v, np.float64).mean(axis=1) for k, v in m.items()}
             agg["collisions"] = m["collisions"].sum(axis=1)
@@ -109,9 +121,11 @@ class Run:
             head = {"episode": n, "env_steps": env_steps, "train_wall_s": self.wall}
             self.evals.write(_per_seed_rows(head, agg, c.seeds))
             self.tb.scalars("eval", agg, env_steps)
+            t0 = time.perf_counter()
             checkpoint.save(
                 self.out / "params" / f"ep{n:04d}.npz", learner_params(ts), {"episode": n}
             )
+            self.phases["eval_params"] += time.perf_counter() - t0
             self.last_eval = {k: float(np.mean(v)) for k, v in agg.items()}
 
     def save_checkpoint(self, ts: TrainState) -> None:
@@ -175,7 +189,9 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
         "grad_steps_per_seed": int(ts.grad_steps),
         "train_wall_s": run.wall,
         "process_wall_s": time.perf_counter() - t0,
+        "phases_s": run.phases,
         "last_eval": run.last_eval,
     }
+    summary["phases_s"]["other"] = summary["process_wall_s"] - sum(run.phases.values())
     checkpoint.atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     return summary
