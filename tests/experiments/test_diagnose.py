@@ -64,17 +64,19 @@ def test_first_choice_policy_takes_its_choice_in_the_first_state_only(choice):
     )
 
 
-def test_lane_change_reasons_name_the_speed_bound_behind_a_close_slow_leader():
-    """At the benchmark's start (80 m behind the 20 m/s car at 30 m/s) the ego must brake:
-    lane_left fails on the speed bound now (v_T = v), lane_right has no lane."""
+def test_a_lane_change_may_start_while_braking_behind_a_close_slow_leader():
+    """40 m behind the benchmark's 20 m/s car at 30 m/s the ego must brake: lane_left
+    targets the speed the bounds allow (not v) and is open; lane_right has no lane."""
     _, hs = HE.reset(jax.random.PRNGKey(0), OT.default_params)
     sim = hs.sim
     moved = sim.replace(s=sim.s.at[1].set(40.0))  # 40 m ahead: the bound says brake
     hs = hs.replace(sim=OT.with_bounds(moved, OT.default_params))
     hs = hs.replace(status=HE._status(hs.sim, OT.default_params))
-    assert float(hs.sim.bounds[1]) < 0.0
+    dv_hi = float(hs.sim.bounds[1])
+    assert dv_hi < 0.0
+    assert float(hs.status.v_t[4]) == pytest.approx(float(hs.sim.v[0]) + dv_hi)  # lane_left
     why = np.asarray(lane_change_reasons(HE, hs))
-    assert REASONS[why[0]] == "speed_now" and REASONS[why[1]] == "no_lane"
+    assert REASONS[why[0]] == "open" and REASONS[why[1]] == "no_lane"
 
 
 @pytest.mark.slow  # trains a run first (66 s on 2 busy cores)

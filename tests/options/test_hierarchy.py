@@ -40,8 +40,9 @@ def test_options_mask_keeps_a_running_option_and_overrides():
 
 def test_options_choice_outside_mask_with_none_active_takes_emergency():
     h = HierarchicalEnv(ROAD_ENV, "options")
-    # closing in on a slow leader: only the emergency option is available
-    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 30.0}, {"s": 25.0, "lane": 0, "v": 10.0}, FAR])
+    # closing in on a slow leader with a car alongside: only the emergency option is open
+    slow, beside = {"s": 25.0, "lane": 0, "v": 10.0}, {"s": 1.0, "lane": 1, "v": 30.0}
+    hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 30.0}, slow, beside, FAR])
     assert np.asarray(h.action_mask(hs)).tolist() == [True] + [False] * 5
     _, _, *_, info = jax.jit(h.step_env)(jax.random.PRNGKey(0), hs, jnp.int32(VI), P)
     assert bool(info["option_overridden"]) and int(info["active_options"][0]) == E

@@ -12,7 +12,7 @@
    On the overtaking benchmark and from initial states of the training traffic.
 2. How often the lane changes are open at decision states (no option running), per
    density, with the reasons when they are not: no lane on that side, too slow, the speed
-   bound now (the ego must brake: v_T = v lies above the Delta-v upper bound), a vehicle
+   bound now (v_T - v outside the Delta-v bounds; never since lane changes clip v_T), a vehicle
    beside now (lateral bound), or the target state on the way (the interpolated states).
    Counted over all decision states and over those where a slower leader blocks the ego.
 3. The training traffic against the tests: desired speeds of the traffic and how often
@@ -43,7 +43,7 @@ from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts
 from optdrive.rollout.metrics import episode_metrics
 from optdrive.sim import EnvParams, SimConfig
-from optdrive.sim.config import max_vehicles_for_density
+from optdrive.sim.config import max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
 from optdrive.sim.state import IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
@@ -104,7 +104,8 @@ def lane_change_reasons(he: HierarchicalEnv, hs):
         step = st.d_t[o] - d
         no_lane = jnp.abs(step) < op.eps_c
         slow = v < op.v_min
-        speed_now = (0.0 > dv_hi + tol) | (0.0 < dv_lo - tol)
+        dv = st.v_t[o] - v  # inside the bounds by construction since targets clip it
+        speed_now = (dv > dv_hi + tol) | (dv < dv_lo - tol)
         beside_now = (step < dd_lo - tol) | (step > dd_hi + tol)
         reason = jnp.select(
             [st.available[o], no_lane, slow, speed_now, beside_now],
@@ -387,6 +388,8 @@ class Diagnose:
     train_density_min: float = 3.0
     train_density_max: float = 8.0
     """The paper budget's training traffic (TrainConfig defaults)."""
+    traffic: str = "varied"
+    """Traffic mix of the training states (sections 1 and 3; TrainConfig's default)."""
     episodes: int = 16
     """Episodes per density and per script."""
     steps: int = 1000
@@ -472,8 +475,9 @@ def run(cfg: Diagnose) -> dict:
     env = Env(SimConfig(n_vehicles=n), EnvParams(density_min=0.0, density_max=dmax))
     he = HierarchicalEnv(env, "options")
     base = env.default_params
-    train_params = base.replace(
-        density_min=cfg.train_density_min, density_max=cfg.train_density_max
+    train_params = traffic_mix(
+        base.replace(density_min=cfg.train_density_min, density_max=cfg.train_density_max),
+        cfg.traffic,
     )
     keys = jax.random.split(k_train, cfg.episodes)
     runners = {s: _runner(he, s, cfg.steps, cfg.gamma) for s in ("follow", "overtake")}
@@ -499,7 +503,7 @@ def run(cfg: Diagnose) -> dict:
     result["densities"] = {}
     keys = jax.random.split(k_dens, cfg.episodes)
     for x in cfg.densities:
-        p = base.replace(density_min=x, density_max=x)
+        p = traffic_mix(base.replace(density_min=x, density_max=x), cfg.traffic)
         rows = jax.device_get(runners["follow"](keys, p))
         rows_o = jax.device_get(runners["overtake"](keys, p))
         result["densities"][str(x)] = {

@@ -75,6 +75,13 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
     of its target, and with the paper's formula the next one in the same direction would
     target that same multiple, be reached at once and never change the speed again (the
     ego was stuck at the first multiple it reached). See `status` for the termination.
+
+    A lane change leaves the speed to the bounds (Table 1: v_T inactive): its policy keeps
+    v clipped to [v + dv_lo, v + dv_hi], and so does its target, as the emergency option's
+    0 is clipped. With v_T = v literally, Safe failed wherever the ego had to brake for its
+    current leader, that is, whenever it closed in on a slower car. A lane change could then
+    neither start nor continue there, and only the continuous setup learned to overtake
+    (docs/results/README.md, diagnosis_velocity).
     """
     v, d = state.v[0], state.d[0]
     dv_lo, dv_hi, dd_lo, dd_hi = state.bounds
@@ -89,8 +96,8 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
             v,
             jnp.maximum(jnp.ceil((v - ev) / dv - 1.0) * dv, 0.0),
             jnp.floor((v + ev) / dv + 1.0) * dv,
-            v,
-            v,
+            jnp.clip(v, v + dv_lo, v + dv_hi),
+            jnp.clip(v, v + dv_lo, v + dv_hi),
         ]
     )
     d_t = jnp.stack([jnp.clip(d, d + dd_lo, d + dd_hi), d, d, d, d + c_left, d + c_right])

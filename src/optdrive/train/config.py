@@ -58,9 +58,11 @@ class TrainConfig:
     """Lowest traffic density drawn at reset (vehicles / km / lane)."""
     density_max: float = 8.0
     """Highest traffic density drawn at reset (vehicles / km / lane)."""
-    traffic: str = "mixed"
+    traffic: str = "varied"
     """Traffic mix of the training (and evaluation) traffic: one of
-    optdrive.sim.config.TRAFFIC_MIXES (mixed: the simulator's defaults)."""
+    optdrive.sim.config.TRAFFIC_MIXES. The default, varied, has slow drivers 5-10 m/s
+    below the limit: slow enough that overtaking them pays under the reward (the paper
+    does not give its distribution); mixed: the simulator's own defaults (2-5 m/s)."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Learner hyperparameters."""
 
