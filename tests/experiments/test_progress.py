@@ -3,12 +3,13 @@
 import dataclasses
 import io
 import json
+import os
 
 import pytest
 
 from optdrive.experiments import budget_sweep
 from optdrive.experiments.progress import Display, Status, duration, training_eta, unit_status
-from optdrive.experiments.units import run_dir
+from optdrive.experiments.units import run_dir, started_marker
 from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog
 
 
@@ -41,8 +42,21 @@ def test_a_unit_goes_queued_compiling_training(tmp_path):
     assert s.eval_score == pytest.approx(0.6 + 0.1 * (seeds - 1))
     assert s.eta_s == pytest.approx(4.0 * (sw.train.episodes - 2))
     assert "2/3 episodes" in s.text() and "ETA" in s.text()
-    assert unit_status(tmp_path, sw, unit(sw, "test")).state == "testing"
     ep.close(), ev.close()
+
+
+def test_a_test_unit_is_queued_until_a_worker_starts_it(tmp_path):
+    sw = sweep()
+    t = unit(sw, "test")
+    assert unit_status(tmp_path, sw, t).state == "queued"
+    m = started_marker(tmp_path, t)
+    m.parent.mkdir(parents=True)
+    m.write_text("{}")
+    assert unit_status(tmp_path, sw, t).state == "testing"
+    # a marker older than this invocation is a killed invocation's: still queued
+    os.utime(m, (1000.0, 1000.0))
+    assert unit_status(tmp_path, sw, t, since=2000.0).state == "queued"
+    assert unit_status(tmp_path, sw, t, since=500.0).state == "testing"
 
 
 def test_training_eta_counts_running_and_queued_units_over_the_workers():

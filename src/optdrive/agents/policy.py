@@ -8,7 +8,9 @@ from optdrive.agents.base import Learner
 
 
 @dataclass(frozen=True, eq=False)
-class _LearnerPolicy:
+class LearnerPolicy:
+    """Base of the policies a learner drives: its mode is the learner's setup."""
+
     learner: Learner
 
     @property
@@ -16,7 +18,7 @@ class _LearnerPolicy:
         return self.learner.setup
 
 
-class GreedyPolicy(_LearnerPolicy):
+class GreedyPolicy(LearnerPolicy):
     """act(key, state, obs, params = LearnerState, env_params): the learner's greedy choice
     among state.mask (eps = sigma = 0). The learner state is the policy's params, so one
     policy rolls out many seeds under a vmap."""
@@ -25,7 +27,7 @@ class GreedyPolicy(_LearnerPolicy):
         return self.learner.master(*self.learner.greedy(params, obs, state.mask))
 
 
-class LearnerRandomPolicy(_LearnerPolicy):
+class LearnerRandomPolicy(LearnerPolicy):
     """The learner's uniformly random master (its warm-up behaviour), for the claim that a
     learned policy beats its random master."""
 

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
+from optdrive.agents.policy import LearnerPolicy
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts
@@ -236,16 +237,9 @@ def lateral_q(run_dir: Path) -> dict:
     return out
 
 
-@dataclass(frozen=True, eq=False)
-class _FirstChoice:
+class _FirstChoice(LearnerPolicy):
     """A learner's greedy policy, except that in the first state it takes the master
     choice `params[1]` where that is open (policy params: (learner state, choice))."""
-
-    learner: object
-
-    @property
-    def mode(self) -> str:
-        return self.learner.setup
 
     def act(self, key, hs, obs, params, env_params):
         ls, choice = params

@@ -10,12 +10,10 @@ the scores recorded with the exported parameters.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from optdrive.experiments.config import Sweep
-from optdrive.experiments.units import Unit, code_commit, finished, run_dir, select
+from optdrive.experiments.units import Unit, code_commit, finished, load_sweep, selected_run
 from optdrive.train.pretrained import PRETRAINED_DIR, export
 
 
@@ -23,25 +21,18 @@ def export_sweep(out: Path, dest: Path | None = None, setups=None) -> dict:
     """Export the selected policy of each of `setups` (default: all the sweep's) from the
     finished sweep in `out` to `dest`/<setup>. Returns {setup: meta}."""
     out, dest = Path(out), PRETRAINED_DIR if dest is None else Path(dest)
-    path = out / "sweep.json"
-    if not path.exists():
-        raise ValueError(f"sweep={out}: no sweep here (sweep.json missing)")
-    sw = Sweep.from_dict(json.loads(path.read_text()))
+    sw = load_sweep(out)
     setups = list(setups or sw.setups)
     unknown = [s for s in setups if s not in sw.setups]
     if unknown:
         raise ValueError(f"setups={unknown}: not in the sweep's {list(sw.setups)}")
-    from optdrive.train.policy import Run
-
     metas = {}
     for s in setups:
         units = [Unit("train", s, g) for g in range(sw.seed_groups)]
         missing = [u.name for u in units if finished(out, u) is None]
         if missing:
             raise ValueError(f"sweep={out}: training units {missing} are not finished")
-        sel = select(out, sw, s)
-        run = Run.load(run_dir(out, s, sel["group"]), str(sel["episode"]))
-        local = sel["seed"] - sw.group_seeds(sel["group"]).start
+        sel, run, local = selected_run(out, sw, s)
         source = {
             "sweep": out.name,
             "budget": sw.budget,

@@ -2,7 +2,8 @@
 unit's episodes.csv and eval.csv (the workers append and flush a row per episode), so it
 needs no channel to the workers and works the same for local and Ray workers.
 
-  queued      not started by a worker yet (no run directory)
+  queued      not started by a worker yet (no run directory; a test unit: no start marker
+              written since this invocation began)
   compiling   started; no episode yet (the first compile takes 20-40 s)
   training    episodes done of the budget, seed-steps/s, last evaluation score, ETA
   testing     a test unit (no progress files; minutes at most)
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from optdrive.experiments.config import Sweep, Unit
-from optdrive.experiments.units import run_dir
+from optdrive.experiments.units import run_dir, started_marker
 
 
 @dataclass
@@ -57,12 +58,14 @@ def duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def unit_status(out: Path, sw: Sweep, unit: Unit) -> Status:
-    """The status of a submitted, unfinished unit."""
+def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
+    """The status of a submitted, unfinished unit (`since`: when this invocation began, as
+    time.time(); an older start marker is a killed invocation's)."""
     from optdrive.train.logs import read_csv
 
     if unit.kind != "train":
-        return Status("testing")
+        m = started_marker(out, unit)
+        return Status("testing" if m.exists() and m.stat().st_mtime >= since else "queued")
     d = run_dir(out, unit.setup, unit.group)
     total = sw.train.episodes
     if not (d / "config.json").exists():

@@ -73,7 +73,7 @@ def run_units(
     echo(f"{out}: {len(units) - len(todo)} of {len(units)} units done, {len(todo)} to run")
     if not todo:
         return results
-    pid = os.getpid()
+    pid, since = os.getpid(), time.time()
 
     def ready(u) -> bool:
         if u.kind == "train" or u.setup == IDM:
@@ -104,7 +104,7 @@ def run_units(
                 if view:
                     view.unit_done()
             if view and running:
-                statuses = {u.name: unit_status(out, sweep, u) for u in running.values()}
+                statuses = {u.name: unit_status(out, sweep, u, since) for u in running.values()}
                 queued = sum(u.kind == "train" for u in todo)
                 n = getattr(ex, "workers", None) or workers or os.cpu_count() or 1
                 view.update(statuses, training_eta(statuses, queued, sweep.train.episodes, n))

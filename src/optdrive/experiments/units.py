@@ -25,6 +25,12 @@ def marker(out: Path, unit: Unit) -> Path:
     return Path(out) / UNIT_DIR / f"{unit.name}.json"
 
 
+def started_marker(out: Path, unit: Unit) -> Path:
+    """Written by the worker when it starts the unit (the parent cannot tell a unit a
+    worker runs from one queued in the executor)."""
+    return Path(out) / UNIT_DIR / f"{unit.name}.started"
+
+
 def finished(out: Path, unit: Unit) -> dict | None:
     """The result a finished unit left, or None."""
     path = marker(out, unit)
@@ -77,6 +83,9 @@ def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None
 
     runtime.configure(compile_cache=compile_cache)
     out, sw = Path(out), Sweep.from_dict(sweep)
+    start = started_marker(out, unit)
+    start.parent.mkdir(parents=True, exist_ok=True)
+    start.write_text(json.dumps({"time": time.time()}))
     t0 = time.perf_counter()
     if unit.kind == "train":
         result = _train(out, sw, unit)
@@ -119,6 +128,27 @@ def select(out: Path, sw: Sweep, setup: str) -> dict:
     seed, episode, value = select_best(rows, sw.train.episodes)
     g = next(g for g in range(sw.seed_groups) if seed in sw.group_seeds(g))
     return {"seed": seed, "group": g, "episode": episode, "reward_mean": value}
+
+
+def selected_run(out: Path, sw: Sweep, setup: str):
+    """(selection, Run of its seed group at the selected evaluation, the seed's index in
+    that run) of the paper's selection over `setup`'s seed groups."""
+    from optdrive.train.policy import Run
+
+    sel = select(out, sw, setup)
+    run = Run.load(run_dir(out, setup, sel["group"]), str(sel["episode"]))
+    return sel, run, sel["seed"] - sw.group_seeds(sel["group"]).start
+
+
+def load_sweep(out: Path) -> Sweep:
+    """The sweep a reproduce folder holds (its sweep.json)."""
+    path = Path(out) / "sweep.json"
+    if not path.exists():
+        raise ValueError(f"sweep={out}: no sweep here (sweep.json missing)")
+    try:
+        return Sweep.from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, TypeError, KeyError) as e:
+        raise ValueError(f"{path}: unreadable ({e})") from None
 
 
 def _save_traces(path: Path, traces: dict) -> None:
@@ -183,11 +213,8 @@ def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
     import numpy as np
 
     from optdrive.experiments import drive
-    from optdrive.train.policy import Run
 
-    sel = select(out, sw, setup)
-    run = Run.load(run_dir(out, setup, sel["group"]), str(sel["episode"]))
-    local = sel["seed"] - sw.group_seeds(sel["group"]).start
+    sel, run, local = selected_run(out, sw, setup)
     params = run.env_params()
     files = _run_tests(
         out,
