@@ -39,6 +39,27 @@ def test_units_and_names():
     assert Unit("test", "hybrid").name == "test-hybrid"
 
 
+def test_shipped_policies_are_units_of_their_own_and_follow_the_setups(monkeypatch, tmp_path):
+    from optdrive.train import pretrained
+
+    for s in ("hybrid", "options"):
+        (tmp_path / s).mkdir()
+        (tmp_path / s / "meta.json").write_text("{}")
+    monkeypatch.setattr(pretrained, "PRETRAINED_DIR", tmp_path)
+    q = budget_sweep("quick")
+    assert q.shipped == ("options", "hybrid")  # in the order of the setups
+    names = [u.name for u in q.units()]
+    assert names[-3:] == [f"test-{IDM}", "test-shipped-options", "test-shipped-hybrid"]
+    assert budget_sweep("paper").shipped == () and budget_sweep("tiny").shipped == ()
+    assert Overrides(setups=("hybrid", "continuous")).apply(q).shipped == ("hybrid",)
+    assert Overrides(shipped=False).apply(q).shipped == ()
+    assert Overrides(shipped=True).apply(budget_sweep("tiny")).shipped == ("options", "hybrid")
+    d = q.to_dict()
+    del d["shipped"]  # a sweep.json written before shipped policies
+    assert Sweep.from_dict(d).shipped == ()
+    assert Sweep.from_dict(q.to_dict()) == q
+
+
 def test_round_trip():
     sw = Overrides(setups=("combined",), seeds=4, seed_groups=2, test_densities=(2.0, 9.0)).apply(
         budget_sweep("quick")
@@ -56,6 +77,7 @@ def test_round_trip():
         ({"seed_groups": 3}, "seed_groups"),  # more groups than the 2 seeds
         ({"test_densities": (-1.0,)}, "test_densities"),
         ({"test_steps": 0}, "test_steps"),
+        ({"shipped": ("walk",)}, "shipped"),
     ],
 )
 def test_bad_sweeps_name_the_field(kw, field):

@@ -31,14 +31,17 @@ def test_a_unit_goes_queued_compiling_training(tmp_path):
     ep, ev = CsvLog(d / "episodes.csv", EPISODE_FIELDS), CsvLog(d / "eval.csv", EVAL_FIELDS)
     assert unit_status(tmp_path, sw, u).state == "compiling"
     seeds = len(sw.group_seeds(u.group))
-    # 2 of 3 episodes of 40 steps in 8 s of training; evaluations after episode 0 and 2
+    # 2 of 3 episodes of 40 steps: the first 14 s (it compiles), the second 4 s;
+    # evaluations after episode 0 and 2
     ev.write([{"episode": 0, "seed": s, "reward_mean": 0.5} for s in range(seeds)])
-    ep.write([{"episode": 1, "seed": s, "env_steps": 40, "wall_s": 4.0} for s in range(seeds)])
-    ep.write([{"episode": 2, "seed": s, "env_steps": 80, "wall_s": 8.0} for s in range(seeds)])
+    ep.write([{"episode": 1, "seed": s, "env_steps": 40, "wall_s": 14.0} for s in range(seeds)])
+    s = unit_status(tmp_path, sw, u)
+    assert s.seed_steps_per_s == pytest.approx(seeds * 40 / 14.0)  # all there is
+    ep.write([{"episode": 2, "seed": s, "env_steps": 80, "wall_s": 18.0} for s in range(seeds)])
     ev.write([{"episode": 2, "seed": s, "reward_mean": 0.6 + 0.2 * s} for s in range(seeds)])
     s = unit_status(tmp_path, sw, u)
     assert (s.state, s.episodes, s.total) == ("training", 2, sw.train.episodes)
-    assert s.seed_steps_per_s == pytest.approx(seeds * 80 / 8.0)
+    assert s.seed_steps_per_s == pytest.approx(seeds * 40 / 4.0)  # the pace after compiling
     assert s.eval_score == pytest.approx(0.6 + 0.1 * (seeds - 1))
     assert s.eta_s == pytest.approx(4.0 * (sw.train.episodes - 2))
     assert "2/3 episodes" in s.text() and "ETA" in s.text()

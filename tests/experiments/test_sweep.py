@@ -246,3 +246,40 @@ def test_the_selected_policy_ships_loads_and_drives_as_recorded(local_sweep, tmp
     assert res["run"] == "pretrained options" and res["seeds"] == [0]
     with pytest.raises(ValueError, match="exactly one"):
         cli.evaluate(cli.Evaluate(run=out, pretrained="options"))
+
+
+def test_shipped_policies_drive_the_same_tests_and_are_reported_apart(
+    local_sweep, tmp_path, monkeypatch
+):
+    """A sweep that also tests a shipped policy runs only that unit on resume; shipped
+    here is the sweep's own selected options policy, so it drives the very same traces as
+    test-options, and the report shows it in its own section, outside the claims."""
+    import shutil
+
+    from optdrive.experiments.pretrained import export_sweep
+    from optdrive.experiments.units import load_sweep
+    from optdrive.train import pretrained
+
+    src, data = local_sweep
+    export_sweep(src, tmp_path / "pretrained")
+    monkeypatch.setattr(pretrained, "PRETRAINED_DIR", tmp_path / "pretrained")
+    out = tmp_path / "with-shipped"
+    shutil.copytree(src, out)
+    sw = dataclasses.replace(load_sweep(src), shipped=("options",))
+    (out / "sweep.json").write_text(sw.to_json())  # as if planned with it from the start
+    trained = (out / "units" / "train-options-g0.json").stat().st_mtime_ns
+    got = reproduce(sw, out, executor="inline", echo=quiet)
+
+    assert (out / "units" / "train-options-g0.json").stat().st_mtime_ns == trained
+    sh, own = got["shipped"]["options"], got["tests"]["options"]
+    assert sh["overtaking"]["d"] == own["overtaking"]["d"]
+    assert sh["overtaking"]["v"] == own["overtaking"]["v"]
+    assert sh["density"]["reward_mean"] == own["density"]["reward_mean"]
+    assert sh["meta"]["seed"] == data["training"]["options"]["selected"]["seed"]
+    assert got["claims"] == data["claims"]  # the claims judge this run's policies only
+    drawn = got["figures"]["shipped_density"]["data"]["reward_mean"]
+    assert set(drawn) == {"options (shipped)", "idm"}
+    assert (out / got["shipped"]["options"]["gif"]).stat().st_size > 0
+    md = (out / "report.md").read_text()
+    assert "## Shipped policies (paper budget, not trained by this run)" in md
+    assert "| options (shipped) |" in md

@@ -42,6 +42,9 @@ class Sweep:
     """PRNG seed of the test episodes (the same episodes for every policy)."""
     gif_every: int = 2
     """The overtaking GIFs show every k-th step."""
+    shipped: tuple[str, ...] = ()
+    """Setups whose policies shipped with the package (optdrive/pretrained) are driven on
+    the same tests beside this run's, one unit each; reported apart, never in the claims."""
 
     def __post_init__(self):
         if not self.setups:
@@ -51,6 +54,9 @@ class Sweep:
                 raise ValueError(f"setups: {s!r} is not one of {SETUPS}")
         if len(set(self.setups)) != len(self.setups):
             raise ValueError(f"setups: {list(self.setups)} repeats a setup")
+        for s in self.shipped:
+            if s not in SETUPS:
+                raise ValueError(f"shipped: {s!r} is not one of {SETUPS}")
         if not 1 <= self.seed_groups <= self.train.seeds:
             raise ValueError(
                 f"seed_groups={self.seed_groups}: must be in [1, seeds={self.train.seeds}]"
@@ -72,7 +78,8 @@ class Sweep:
 
     def units(self) -> list[Unit]:
         out = [Unit("train", s, g) for s in self.setups for g in range(self.seed_groups)]
-        return out + [Unit("test", s) for s in (*self.setups, IDM)]
+        out += [Unit("test", s) for s in (*self.setups, IDM)]
+        return out + [Unit("shipped", s) for s in self.shipped]
 
     # -- serialisation --------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -85,6 +92,7 @@ class Sweep:
         d = dict(d)
         d["train"] = TrainConfig.from_dict(d["train"])
         d["setups"] = tuple(d["setups"])
+        d["shipped"] = tuple(d.get("shipped", ()))  # sweeps from before shipped policies
         d["test_densities"] = tuple(float(x) for x in d["test_densities"])
         return cls(**d)
 
@@ -94,15 +102,18 @@ class Sweep:
 
 @dataclass(frozen=True)
 class Unit:
-    """One piece of work: train seed group `group` of `setup`, or test `setup` (or idm)."""
+    """One piece of work: train seed group `group` of `setup`, test `setup` (or idm), or
+    test the policy of `setup` shipped with the package."""
 
-    kind: str  # "train" | "test"
+    kind: str  # "train" | "test" | "shipped"
     setup: str
     group: int = 0
 
     @property
     def name(self) -> str:
-        return f"train-{self.setup}-g{self.group}" if self.kind == "train" else f"test-{self.setup}"
+        if self.kind == "train":
+            return f"train-{self.setup}-g{self.group}"
+        return f"test-{self.setup}" if self.kind == "test" else f"test-shipped-{self.setup}"
 
 
 # the quick budget: light traffic and the short-horizon hyperparameters of
@@ -141,7 +152,16 @@ def _quick() -> Sweep:
         test_densities=(1.0, 2.0, 3.0, 5.0, 8.0),
         test_episodes=10,
         test_steps=600,
+        shipped=shipped_setups(SETUPS),
     )
+
+
+def shipped_setups(setups) -> tuple[str, ...]:
+    """Those of `setups` with a policy shipped in the package."""
+    from optdrive.train.pretrained import available
+
+    have = available()
+    return tuple(s for s in setups if s in have)
 
 
 def _paper() -> Sweep:
@@ -210,10 +230,18 @@ class Overrides:
     """Test episodes per density and on the overtaking benchmark (default 10)."""
     test_densities: tuple[float, ...] | None = None
     """Test densities in vehicles / km / lane (default: the budget's)."""
+    shipped: bool | None = None
+    """Also drive the package's shipped policies of these setups on the same tests, reported
+    apart (default: yes at the quick budget, no at the others)."""
 
     def apply(self, sweep: Sweep) -> Sweep:
         given = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
         train = {k: given.pop(k) for k in TRAIN_FIELDS if k in given}
+        setups = given.get("setups", sweep.setups)
+        if "shipped" in given:
+            given["shipped"] = shipped_setups(setups) if given["shipped"] else ()
+        else:  # the setups left out are not tested shipped either
+            given["shipped"] = tuple(s for s in sweep.shipped if s in setups)
         return dataclasses.replace(sweep, train=sweep.train.replace(**train), **given)
 
 

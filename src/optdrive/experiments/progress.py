@@ -5,7 +5,8 @@ needs no channel to the workers and works the same for local and Ray workers.
   queued      not started by a worker yet (no run directory; a test unit: no start marker
               written since this invocation began)
   compiling   started; no episode yet (the first compile takes 20-40 s)
-  training    episodes done of the budget, seed-steps/s, last evaluation score, ETA
+  training    episodes done of the budget, seed-steps/s, last evaluation score, ETA (the
+              speed of the last 10 episodes: the first one compiles)
   testing     a test unit (no progress files; minutes at most)
 
 On a terminal: one live tqdm bar per running unit under a bar of the units done. Elsewhere
@@ -21,6 +22,9 @@ from pathlib import Path
 
 from optdrive.experiments.config import Sweep, Unit
 from optdrive.experiments.units import run_dir, started_marker
+
+
+PACE_EPISODES = 10  # speed and ETA from this many recent episodes
 
 
 @dataclass
@@ -74,8 +78,15 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
     if not rows:
         return Status("compiling", total=total)
     last = max(int(r["episode"]) for r in rows)
-    at = [r for r in rows if int(r["episode"]) == last]
-    wall, steps = float(at[0]["wall_s"]), float(at[0]["env_steps"])
+
+    def at(e):  # (training wall-clock, env steps) per seed after episode e
+        r = next(r for r in rows if int(r["episode"]) == e)
+        return float(r["wall_s"]), float(r["env_steps"])
+
+    # the pace of the last PACE_EPISODES episodes: not the first, which compiles
+    first = max(min(int(r["episode"]) for r in rows), last - PACE_EPISODES)
+    (w1, s1), (w0, s0) = at(last), at(first) if first < last else (0.0, 0.0)
+    wall, steps = w1 - w0, s1 - s0
     seeds = len(sw.group_seeds(unit.group))
     evals = read_csv(d / "eval.csv")
     score = None
@@ -83,7 +94,7 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         e = max(int(r["episode"]) for r in evals)
         vals = [float(r["reward_mean"]) for r in evals if int(r["episode"]) == e]
         score = sum(vals) / len(vals)
-    per_episode = wall / last if last and wall > 0 else None
+    per_episode = wall / (last - first if first < last else last) if wall > 0 else None
     return Status(
         "training",
         episodes=last,

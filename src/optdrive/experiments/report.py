@@ -163,8 +163,17 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
     data["train_density_max"] = float(sw.train.density_max)
-    data["claims"] = claims(data)
+    data["claims"] = claims(data)  # this run's policies only: shipped ones are apart
+    data["shipped"] = {}
+    for s in sw.shipped:
+        r = results[Unit("shipped", s).name]
+        t = test_data(out, sw, f"shipped-{s}", r)
+        data["shipped"][s] = t | {"gif": r["gif"], "meta": r["shipped"]}
     return data
+
+
+def shipped_label(setup: str) -> str:
+    return f"{setup} (shipped)"
 
 
 def figures(out: Path, data: dict) -> dict:
@@ -225,6 +234,22 @@ def figures(out: Path, data: dict) -> dict:
                 fig / "option_activity.png",
                 "share of steps active",
                 groups={o: o for o in OPTION_NAMES},
+            ),
+        )
+    if data["shipped"]:  # the shipped policies beside this run's IDM/MOBIL ego
+        sh = {shipped_label(s): t for s, t in data["shipped"].items()} | {IDM: te[IDM]}
+        add(
+            "shipped_overtaking",
+            plots.overtaking(
+                {p: t["overtaking"] for p, t in sh.items()}, fig / "shipped_overtaking.png"
+            ),
+        )
+        add(
+            "shipped_density",
+            plots.against_density(
+                {p: t["density"] for p, t in sh.items()},
+                DENSITY_METRICS,
+                fig / "shipped_density.png",
             ),
         )
     add(
@@ -326,6 +351,33 @@ PHASES_NOTE = (
 )
 
 
+SHIPPED_NOTE = (
+    "optdrive ships the selected policy of each setup from a full paper-budget reproduction "
+    "(optdrive/pretrained; `optdrive evaluate --pretrained SETUP`). They were not trained by "
+    "this run: here they drive this run's tests, on its traffic and episodes, beside the "
+    "IDM/MOBIL ego. The claims above judge this run's own policies only."
+)
+
+
+def _shipped_rows(sh: dict, densities) -> list:
+    rows = []
+    for s, x in sh.items():
+        m = x["meta"]
+        src = m["source"]
+        rows.append(
+            [
+                shipped_label(s),
+                f"{m['seed']} @ {src['selected']['episode']}",
+                f"{src['budget']}, {src.get('trained_at_commit') or 'n/a'}",
+                _fmt(x["overtaking"]["metrics"]["reward_mean"]["mean"]),
+                *(_fmt(v) for v in x["density"]["reward_mean"]["mean"]),
+                x["lane_changes"]["count"],
+                x["test_collisions"],
+            ]
+        )
+    return rows
+
+
 def _phase_rows(units: dict) -> list:
     rows = []
     for name, u in units.items():
@@ -381,6 +433,45 @@ def blocks(data: dict) -> list:
     ]
     if "option_activity" in data["figures"]:
         b.append(("img", "figures/option_activity.png", "option activity of the selected policies"))
+    if data["shipped"]:
+        dens = data["sweep"]["test_densities"]
+        b += [
+            ("h", 2, "Shipped policies (paper budget, not trained by this run)"),
+            ("p", SHIPPED_NOTE),
+            (
+                "table",
+                [
+                    "policy",
+                    "seed @ episode",
+                    "trained: budget, commit",
+                    "overtaking reward",
+                    *(f"reward at {d:g}" for d in dens),
+                    "lane changes",
+                    "test collisions",
+                ],
+                _shipped_rows(data["shipped"], dens),
+            ),
+            (
+                "img",
+                "figures/shipped_overtaking.png",
+                "the shipped policies and the IDM/MOBIL ego on the overtaking benchmark",
+            ),
+            (
+                "img",
+                "figures/shipped_density.png",
+                "the shipped policies and the IDM/MOBIL ego across densities (means over the "
+                "test episodes, bands from the lowest to the highest episode)",
+            ),
+            *(
+                (
+                    "img",
+                    x["gif"],
+                    f"{shipped_label(s)}: seed {x['meta']['seed']} of the "
+                    f"{x['meta']['source']['budget']}-budget run, on the overtaking benchmark",
+                )
+                for s, x in data["shipped"].items()
+            ),
+        ]
     b += [
         ("h", 2, "Wall-clock by unit and phase"),
         ("p", PHASES_NOTE),

@@ -2,7 +2,8 @@
 
 Training units of all setups start at once (as many at a time as the executor has
 workers); a setup's test unit starts when all its seed groups are trained; the IDM/MOBIL
-test needs nothing. Every unit start and end is appended to units/log.jsonl.
+test and the tests of shipped policies need nothing. Every unit start and end is appended
+to units/log.jsonl.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ def run_units(
     pid, since = os.getpid(), time.time()
 
     def ready(u) -> bool:
-        if u.kind == "train" or u.setup == IDM:
+        if u.kind in ("train", "shipped") or u.setup == IDM:
             return True
         return all(
             results[v.name] is not None for v in units if v.kind == "train" and v.setup == u.setup

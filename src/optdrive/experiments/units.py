@@ -6,6 +6,8 @@
                        drives it on the overtaking benchmark and at every test density;
                        its own random master is scored on the training traffic beside it
   test-idm             the same tests for the IDM/MOBIL ego
+  test-shipped-<setup> the same tests for the policy of `setup` shipped with the package
+                       (written as shipped-<setup>)
 A test writes  tests/<name>.npz  (traces, see drive.py) and  gifs/<name>.gif. A finished
 unit writes  units/<unit>.json  last (atomically): a resumed sweep skips those units.
 """
@@ -89,6 +91,8 @@ def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None
     t0 = time.perf_counter()
     if unit.kind == "train":
         result = _train(out, sw, unit)
+    elif unit.kind == "shipped":
+        result = _test_shipped(out, sw, unit.setup)
     elif unit.setup == IDM:
         result = _test_idm(out, sw)
     else:
@@ -252,3 +256,21 @@ def _test_idm(out: Path, sw: Sweep) -> dict:
         lambda he: IDMPolicy(he.env),
         params,
     )
+
+
+def _test_shipped(out: Path, sw: Sweep, setup: str) -> dict:
+    """The shipped policy of `setup` on this sweep's tests and traffic (as its own)."""
+    from optdrive.experiments import drive
+    from optdrive.train.pretrained import load_pretrained, meta
+
+    run = load_pretrained(setup)
+    files = _run_tests(
+        out,
+        sw,
+        f"shipped-{setup}",
+        lambda sim, p: drive.scenario_env(sim, p, setup),
+        lambda he: run.policy,
+        sw.train.env_params(),
+        run.seed_params(0),
+    )
+    return {"shipped": meta(setup), **files}

@@ -22,6 +22,11 @@ COLORS = {
 }
 
 
+def color(label: str):
+    """A policy's colour: 'hybrid (shipped)' is drawn as hybrid."""
+    return COLORS.get(label, COLORS.get(label.split(" ")[0]))
+
+
 def _plt():
     import matplotlib
 
@@ -46,10 +51,10 @@ def _lines(ax) -> dict:
 
 
 def _band(ax, x, series: dict, label: str):
-    color = COLORS.get(label)
-    ax.plot(x, series["mean"], label=label, color=color)
+    c = color(label)
+    ax.plot(x, series["mean"], label=label, color=c)
     if "min" in series and "max" in series:
-        ax.fill_between(x, series["min"], series["max"], color=color, alpha=0.2, lw=0)
+        ax.fill_between(x, series["min"], series["max"], color=c, alpha=0.2, lw=0)
 
 
 def training_curves(
@@ -79,8 +84,8 @@ def overtaking(traces: dict, path) -> dict:
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for policy, tr in traces.items():
-        a1.plot(tr["t"], tr["d"], label=policy, color=COLORS.get(policy))
-        a2.plot(tr["t"], tr["v"], label=policy, color=COLORS.get(policy))
+        a1.plot(tr["t"], tr["d"], label=policy, color=color(policy))
+        a2.plot(tr["t"], tr["v"], label=policy, color=color(policy))
     a1.set_ylabel("lateral position d (m)")
     a2.set_ylabel("speed (m/s)")
     a2.set_xlabel("time (s)")
@@ -132,16 +137,14 @@ def bars(values: dict, path, ylabel: str, groups: dict | None = None) -> dict:
     if groups is None:
         labels = list(values)
         heights = [float(values[k]) for k in labels]
-        ax.bar(labels, heights, color=[COLORS.get(k, "tab:purple") for k in labels])
+        ax.bar(labels, heights, color=[color(k) or "tab:purple" for k in labels])
         drawn["bars"] = dict(zip(labels, heights, strict=True))
     else:
         cats = list(groups)
         width = 0.8 / max(len(values), 1)
         for i, (policy, shares) in enumerate(values.items()):
             h = [float(shares.get(c, 0.0)) for c in cats]
-            ax.bar(
-                np.arange(len(cats)) + i * width, h, width, label=policy, color=COLORS.get(policy)
-            )
+            ax.bar(np.arange(len(cats)) + i * width, h, width, label=policy, color=color(policy))
             drawn[policy] = dict(zip(cats, h, strict=True))
         ax.set_xticks(np.arange(len(cats)) + 0.4 - width / 2, [groups[c] for c in cats])
         ax.legend(fontsize=8)
