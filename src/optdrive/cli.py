@@ -323,7 +323,7 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
     return f"optdrive {cmd}: interrupted"
 
 
-COMMANDS = ("reproduce", "train", "evaluate", "render", "bench", "export-pretrained")
+COMMANDS = ("reproduce", "train", "evaluate", "render", "bench", "archive", "export-pretrained")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -365,6 +365,10 @@ def _run(cmd: str, rest: list[str]) -> None:
         pretrained.main(
             tyro.cli(pretrained.ExportPretrained, args=rest, prog="optdrive export-pretrained")
         )
+    elif cmd == "archive":
+        from optdrive.experiments import archive
+
+        archive.main(tyro.cli(archive.Archive, args=rest, prog="optdrive archive"))
     else:
         print(f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)

@@ -283,3 +283,29 @@ def test_shipped_policies_drive_the_same_tests_and_are_reported_apart(
     md = (out / "report.md").read_text()
     assert "## Shipped policies (paper budget, not trained by this run)" in md
     assert "| options (shipped) |" in md
+
+
+def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
+    local_sweep, tmp_path
+):
+    """archive_sweep drops the checkpoints and every evaluation's params but the selected
+    one; a sweep resumed from the archive runs no unit and reports the same numbers."""
+    from optdrive.experiments.archive import archive_sweep
+
+    src, data = local_sweep
+    arc = tmp_path / "archive"
+    got = archive_sweep(src, arc)
+    assert got["left_out"] == [] and len(got["units"]) == len(tiny().units())
+    assert list(arc.rglob("checkpoint.npz")) == [] and list(arc.rglob("tb")) == []
+    assert (src / "train" / "options-g0" / "checkpoint.npz").exists()  # the source is kept
+    sel = data["training"]["options"]["selected"]["episode"]
+    params = sorted(p.name for p in (arc / "train" / "options-g0" / "params").iterdir())
+    assert params == [f"ep{sel:04d}.npz"]
+    with pytest.raises(ValueError, match="already exists"):
+        archive_sweep(src, arc)
+
+    log = (arc / "units" / "log.jsonl").read_text()
+    again = reproduce(tiny(), arc, executor="inline", echo=quiet)
+    assert (arc / "units" / "log.jsonl").read_text() == log  # no unit started
+    for part in ("training", "tests", "claims"):
+        assert again[part] == data[part], part

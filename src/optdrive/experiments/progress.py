@@ -23,7 +23,6 @@ from pathlib import Path
 from optdrive.experiments.config import Sweep, Unit
 from optdrive.experiments.units import run_dir, started_marker
 
-
 PACE_EPISODES = 10  # speed and ETA from this many recent episodes
 
 
