@@ -83,3 +83,22 @@ def test_round_trip():
 def test_bad_sweeps_name_the_field(kw, field):
     with pytest.raises(ValueError, match=field):
         dataclasses.replace(budget_sweep("tiny"), **kw)
+
+
+def test_a_sweep_written_before_a_field_existed_resumes_and_another_is_refused(tmp_path):
+    import json
+
+    from optdrive.experiments.sweep import check_sweep_file
+
+    sw = budget_sweep("paper")
+    check_sweep_file(tmp_path, sw)
+    d = json.loads((tmp_path / "sweep.json").read_text())
+    del d["shipped"]  # as written before shipped policies
+    (tmp_path / "sweep.json").write_text(json.dumps(d))
+    check_sweep_file(tmp_path, sw)  # the same sweep: no error
+    other = dataclasses.replace(sw, test_episodes=3)
+    with pytest.raises(ValueError, match=r"test_episodes \(sweep: 10, given: 3\)"):
+        check_sweep_file(tmp_path, other)
+    (tmp_path / "sweep.json").write_text(json.dumps(d | {"walk": 1}))
+    with pytest.raises(ValueError, match="unreadable"):
+        check_sweep_file(tmp_path, sw)

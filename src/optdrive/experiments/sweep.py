@@ -35,9 +35,9 @@ def check_sweep_file(out: Path, sweep: Sweep) -> None:
     path = out / "sweep.json"
     given = json.loads(sweep.to_json())
     if path.exists():
-        try:
-            have = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
+        try:  # through Sweep: fields added since it was written read as their defaults
+            have = json.loads(Sweep.from_dict(json.loads(path.read_text())).to_json())
+        except (json.JSONDecodeError, TypeError, KeyError) as e:
             raise ValueError(f"{path}: unreadable ({e})") from None
         diff = config_diff(have, given, label="sweep")
         if diff:
