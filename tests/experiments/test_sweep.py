@@ -72,6 +72,11 @@ def test_every_report_file_is_written(local_sweep):
 
     assert len(data["claims"]) == len(CHECKS)
     assert json.loads((out / "results.json").read_text()) == data
+    # every unit says where it ran (a sweep done in parts may use several machines)
+    from optdrive.experiments.units import host
+
+    assert {u["host"]["cpu"] for u in data["units"].values()} == {host()["cpu"]}
+    assert f"| {host()['cpu']} |" in md
 
 
 def test_results_match_the_figures_and_the_logs(local_sweep):

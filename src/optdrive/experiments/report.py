@@ -280,9 +280,9 @@ def _intro(data: dict) -> str:
         f"{t['episode_steps']} steps; tests: {sw['test_episodes']} episodes of "
         f"{sw['test_steps']} steps at densities {sw['test_densities']} (vehicles / km / lane) "
         f"and the overtaking benchmark. Machine: {m['processor']}, {m['cpus']} CPUs, "
-        f"JAX {m['jax']} ({m['backend']}); executor {data['executor']}; first unit start "
-        f"to last unit end {data['sweep_wall_s']:.0f} s (over all invocations, pauses and "
-        "compilation included)."
+        f"JAX {m['jax']} ({m['backend']}) for the report (each unit's CPU is in the last "
+        f"table); executor {data['executor']}; {data['sweep_wall_s']:.0f} s running units "
+        "(summed over the invocations, compilation included)."
     )
 
 
@@ -382,8 +382,14 @@ def _phase_rows(units: dict) -> list:
     rows = []
     for name, u in units.items():
         ph = u.get("phases_s", {})
+        cpu = u.get("host", {}).get("cpu", "-")
         rows.append(
-            [name, _fmt(u["unit_wall_s"]), *(_fmt(ph[p]) if p in ph else "-" for p in PHASES)]
+            [
+                name,
+                cpu,
+                _fmt(u["unit_wall_s"]),
+                *(_fmt(ph[p]) if p in ph else "-" for p in PHASES),
+            ]
         )
     return rows
 
@@ -475,7 +481,7 @@ def blocks(data: dict) -> list:
     b += [
         ("h", 2, "Wall-clock by unit and phase"),
         ("p", PHASES_NOTE),
-        ("table", ["unit", "wall (s)", *PHASES], _phase_rows(data["units"])),
+        ("table", ["unit", "CPU", "wall (s)", *PHASES], _phase_rows(data["units"])),
         ("p", "Every number here is in results.json, with the data each figure drew."),
     ]
     return b
@@ -535,11 +541,18 @@ def to_html(bl: list) -> str:
 
 
 def sweep_span(out: Path) -> float:
-    """Seconds from the first unit's start to the last unit's end (over all invocations)."""
+    """Seconds the sweep's invocations spent running units: per invocation (a run of
+    consecutive log events of one parent process), from its first event to its last,
+    summed; a sweep done in parts does not count the time between them."""
     events = [json.loads(x) for x in (out / "units" / "log.jsonl").read_text().splitlines()]
-    starts = [e["time"] for e in events if e["event"] == "start"]
-    ends = [e["time"] for e in events if e["event"] == "end"]
-    return max(ends) - min(starts) if starts and ends else 0.0
+    events.sort(key=lambda e: e["time"])
+    total, first, last, pid = 0.0, None, None, None
+    for e in events:
+        if e["pid"] != pid:
+            total += (last - first) if first is not None else 0.0
+            first, pid = e["time"], e["pid"]
+        last = e["time"]
+    return total + ((last - first) if first is not None else 0.0)
 
 
 def write_report(
@@ -552,6 +565,7 @@ def write_report(
     data["sweep_wall_s"] = sweep_span(out)
     data["units"] = {
         k: {"unit_wall_s": v["unit_wall_s"]}
+        | ({"host": v["host"]} if "host" in v else {})
         | ({"phases_s": v["summary"]["phases_s"]} if "phases_s" in v.get("summary", {}) else {})
         for k, v in results.items()
     }

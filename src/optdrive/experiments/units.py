@@ -72,6 +72,28 @@ def code_commit() -> str | None:
     return head + ("+dirty" if dirty else "")
 
 
+def host() -> dict:
+    """The CPU a unit ran on (a sweep done in parts may run on several machines)."""
+    import os
+    import platform
+
+    cpu, flags = platform.processor() or platform.machine(), set()
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    for key, _, val in (ln.partition(":") for ln in lines):
+        if key.strip() == "model name":
+            cpu = val.strip()
+        elif key.strip() == "flags":
+            flags = set(val.split())
+            break
+    simd = [f for f in ("avx2", "avx512f", "amx_tile") if f in flags]  # what XLA:CPU uses
+    if simd:
+        cpu += f" ({', '.join(simd)})"
+    return {"cpu": cpu, "cpus": os.cpu_count(), "node": platform.node()}
+
+
 def run_dir(out: Path, setup: str, g: int) -> Path:
     return Path(out) / TRAIN_DIR / f"{setup}-g{g}"
 
@@ -102,6 +124,7 @@ def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None
         **result,
         "unit_wall_s": time.perf_counter() - t0,
         "commit": code_commit(),
+        "host": host(),
     }
     path = marker(out, unit)
     path.parent.mkdir(parents=True, exist_ok=True)
