@@ -6,6 +6,7 @@ from __future__ import annotations
 import queue
 import re
 import subprocess
+import sys
 import threading
 import time
 
@@ -67,9 +68,24 @@ class Output:
         return "\n".join(f"{n}: {line}" for n, line in self.lines)
 
 
+# A command started from a terminal gets Ctrl-C; one started by a shell in the background
+# (`nohup ... &`, as CI may run the suite) inherits SIGINT ignored, and so would the
+# commands the tests start. They get the terminal's default back, then exec the command
+# (same process; exec keeps a default disposition).
+AS_FROM_A_TERMINAL = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execvp(sys.argv[1], sys.argv[1:])"
+)
+
+
 def popen(argv, **kw) -> tuple[subprocess.Popen, Output]:
     proc = subprocess.Popen(
-        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, **kw
+        [sys.executable, "-c", AS_FROM_A_TERMINAL, *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        bufsize=1,
+        **kw,
     )
     return proc, Output(proc)
 
