@@ -84,8 +84,12 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
 
     # the pace of the last PACE_EPISODES episodes: not the first, which compiles
     first = max(min(int(r["episode"]) for r in rows), last - PACE_EPISODES)
-    (w1, s1), (w0, s0) = at(last), at(first) if first < last else (0.0, 0.0)
-    wall, steps = w1 - w0, s1 - s0
+    if first == last:  # one episode logged: all there is
+        first, (w0, s0) = 0, (0.0, 0.0)
+    else:
+        w0, s0 = at(first)
+    w1, s1 = at(last)
+    wall, steps, n = w1 - w0, s1 - s0, last - first
     seeds = len(sw.group_seeds(unit.group))
     evals = read_csv(d / "eval.csv")
     score = None
@@ -93,7 +97,7 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         e = max(int(r["episode"]) for r in evals)
         vals = [float(r["reward_mean"]) for r in evals if int(r["episode"]) == e]
         score = sum(vals) / len(vals)
-    per_episode = wall / (last - first if first < last else last) if wall > 0 else None
+    per_episode = wall / n if wall > 0 else None
     return Status(
         "training",
         episodes=last,

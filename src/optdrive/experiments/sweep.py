@@ -17,7 +17,7 @@ from pathlib import Path
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.executors import check_executor, make_executor
 from optdrive.experiments.progress import Display, training_eta, unit_status
-from optdrive.experiments.units import UNIT_DIR, finished, run_unit
+from optdrive.experiments.units import UNIT_DIR, finished, load_sweep, run_unit
 
 POLL_S = 2.0  # how often the progress view reads the running units' logs
 
@@ -35,10 +35,8 @@ def check_sweep_file(out: Path, sweep: Sweep) -> None:
     path = out / "sweep.json"
     given = json.loads(sweep.to_json())
     if path.exists():
-        try:  # through Sweep: fields added since it was written read as their defaults
-            have = json.loads(Sweep.from_dict(json.loads(path.read_text())).to_json())
-        except (json.JSONDecodeError, TypeError, KeyError) as e:
-            raise ValueError(f"{path}: unreadable ({e})") from None
+        # through Sweep: fields added since it was written read as their defaults
+        have = json.loads(load_sweep(out).to_json())
         diff = config_diff(have, given, label="sweep")
         if diff:
             raise ValueError(f"{out}: holds another sweep; it differs in " + "; ".join(diff))
