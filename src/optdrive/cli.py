@@ -28,7 +28,8 @@ class Render:
     """Roll out a driver on the simulator, write a GIF or MP4, print the episode metrics."""
 
     policy: str = "idm"
-    """Ego driver: 'idm' (the IDM/MOBIL reference), 'random' or 'zero' (keep speed and lane)."""
+    """Ego driver: 'idm' (the IDM/MOBIL reference), 'random', 'sweep' (full lateral authority,
+    edge to edge: a safety worst case) or 'zero' (keep speed and lane)."""
     mode: str = "continuous"
     """Action interface: 'continuous', or options / combined / hybrid with --policy random
     (a random master over the open options; the frames show the active options)."""

@@ -48,6 +48,9 @@ def reference_bounds(state):
     x = jax.tree_util.tree_map(lambda a: np.asarray(a, np.float64), state)
     b, xs, L = P.brake_b, P.x_safe, ROAD.length
     se, de, ve, le, we = x.s[0], x.d[0], x.v[0], x.length[0], x.width[0]
+    # boxes grow with the heading error: half extents along and across the road
+    c, s = np.abs(np.cos(x.gamma)), np.abs(np.sin(x.gamma))
+    lon, lat = (x.length * c + x.width * s) / 2, (x.length * s + x.width * c) / 2
     v_hi = np.sqrt(2 * b * (DMAX - le / 2 - xs))
     v_lo, d_lo, d_hi = 0.0, we / 2 + P.margin_d, ROAD.width - we / 2 - P.margin_d
     for j in range(1, len(x.s)):
@@ -57,12 +60,12 @@ def reference_bounds(state):
         ds = (ds - L if ds > L / 2 else ds) * gap_scale(ROAD)
         if abs(ds) > DMAX:
             continue
-        gap = abs(ds) - (le + x.length[j]) / 2
-        half_w = (we + x.width[j]) / 2 + P.margin_d
+        gap = abs(ds) - (lon[0] + lon[j])
+        half_w = we / 2 + lat[j] + P.margin_d  # where the ego's centre may go
         ahead = ds >= 0
         vf, vl = (ve, x.v[j]) if ahead else (x.v[j], ve)
         fails = min(gap, gap + (vl**2 - vf**2) / (2 * b)) < xs
-        overlap = abs(x.d[j] - de) < half_w
+        overlap = abs(x.d[j] - de) < half_w + lat[0] - we / 2
         # about to share the band: its path to its target lane's centre, or where its
         # lateral speed takes it while the ego brakes to a stop, crosses the band
         target = (x.target_lane[j] + 0.5) * ROAD.lane_width
@@ -342,3 +345,125 @@ def test_no_collision_in_dense_traffic_of_any_mix(seed, mix, density):
     safety layer never collides, and neither do the other vehicles."""
     hit, other = _DENSE(jax.random.PRNGKey(seed), mix, density)
     assert not bool(hit) and int(other) == 0
+
+
+def test_no_collision_when_the_ego_sweeps_across_the_road():
+    """Regression (the paper run, continuous seed 9, the evaluation after episode 170): the
+    ego at 36 m/s in the left lane steered as far right as the bounds allowed, crossing all
+    three lanes in 0.9 s at up to 0.43 rad of heading error. It reached its bound d = 0.98 m
+    still turned 0.07 rad, and its box, widened by the heading, crossed the road edge: the
+    bounds held only where its centre could go. The 15 recorded actions, then the last one
+    held for 3 s more: the box now stays on the road, because the bounds narrowed."""
+    from optdrive.sim.collisions import half_extents
+    from optdrive.sim.env import Env
+    from optdrive.sim.state import SimState
+
+    params = EnvParams(rule_slow_lo=-10.0, rule_slow_hi=-5.0)  # the run's traffic (varied)
+    env = Env(SimConfig(road="circuit", n_vehicles=50), params)
+    with np.load(Path(__file__).parent / "data" / "off_road_sweep.npz") as f:
+        arrays = {k.split("/")[1]: jnp.asarray(f[k]) for k in f.files}
+    actions = arrays.pop("actions")
+    actions = jnp.concatenate([actions, jnp.tile(actions[-1:], (30, 1))])
+    state = env.with_bounds(SimState(**arrays), params)
+
+    @jax.jit
+    def replay(state):
+        def body(st, a):
+            _, st, _, term, _, _ = env.step_env(jax.random.PRNGKey(0), st, a, params)
+            _, lat = half_extents(st)
+            static = ego_bounds(env.road, params, st, env.config.d_max)  # the centre's
+            narrowed = st.bounds[2] - static[2]  # by the lateral motion bound (m)
+            return st, (term, st.d[0] - lat[0], st.d[0] + lat[0], narrowed)
+
+        return jax.lax.scan(body, state, actions)[1]
+
+    term, low, high, narrowed = (np.asarray(x) for x in replay(state))
+    assert not term.any(), f"ego collision at step {int(np.argmax(term))} of the replay"
+    assert low.min() >= params.margin_d - 0.01 and high.max() <= ROAD.width
+    assert narrowed.max() > 0.3  # the right bound narrowed on the way: that did the work
+
+
+def _turned_ego(d, gamma, s=300.0, v=36.0):
+    """The ego alone at offset d (m), turned gamma (rad); s = 300 m: in the circuit's first
+    curve (radius 150 m, to the left), 5 m: on its first straight."""
+    state = _pair(d, gap_s=0.0, v_ego=v).replace(valid=jnp.asarray([True, False]))
+    return state.replace(
+        s=jnp.asarray([s, s]), d=jnp.asarray([d, d]), gamma=jnp.asarray([gamma, 0.0])
+    )
+
+
+def test_lateral_bound_keeps_the_box_inside_until_the_ego_has_straightened():
+    """The ego in the left lane of a left-hand curve at 36 m/s, turned 0.4 rad to the right
+    (14 m/s sideways): its right bound narrows to the references after which, keeping its
+    offset, it straightens with its box inside the margin, and the bound is tight: 10 cm
+    further and the box crosses the margin. Straight, or on the straight (where the
+    curve does not turn the lane away under it), the ego keeps the whole interval."""
+    from optdrive.sim.safety import box_reach
+
+    d = 9.0
+    state = _turned_ego(d, -0.4)
+    static = np.asarray(_bounds(state))
+    moving = np.asarray(jnp.stack(ego_bounds(ROAD, P, state, DMAX, motion=(0.1, 1))))
+    np.testing.assert_array_equal(moving[[0, 1, 3]], static[[0, 1, 3]])
+    assert moving[2] - static[2] > 1.0
+    e_lo = d + static[2] - 0.5 * float(state.width[0])
+    assert e_lo == pytest.approx(P.margin_d, abs=1e-4)  # the box may go to the margin
+
+    def low_edge(dd):
+        return float(box_reach(ROAD, P, state, jnp.float32(dd), 0.1, 1)[0])
+
+    assert low_edge(moving[2]) >= e_lo - 1e-4
+    assert low_edge(moving[2] - 0.1) < e_lo
+    for other in (_turned_ego(d, 0.0), _turned_ego(d, -0.4, s=5.0)):
+        got = jnp.stack(ego_bounds(ROAD, P, other, DMAX, motion=(0.1, 1)))
+        np.testing.assert_allclose(np.asarray(got), np.asarray(_bounds(other)), atol=1e-6)
+
+
+def _sweep_run(road, substeps):
+    """jit(key, density) -> (ego collisions, min box edge to the road edges) of 8 envs
+    driven 300 steps by the sweep driver (full lateral authority, edge to edge)."""
+    from optdrive.options.hierarchy import HierarchicalEnv
+    from optdrive.rollout import SweepPolicy, rollout
+    from optdrive.sim.collisions import half_extents
+    from optdrive.sim.config import max_vehicles_for_density
+    from optdrive.sim.env import Env
+
+    n = max_vehicles_for_density(SimConfig(road=road), 25.0)
+    env = Env(SimConfig(road=road, n_vehicles=n, substeps=substeps))
+    he = HierarchicalEnv(env, "continuous")
+
+    @jax.jit
+    def run(key, density):
+        params = env.default_params.replace(density_min=density, density_max=density)
+
+        def one(k):
+            tr = rollout(he, SweepPolicy(), k, 300, params=params, keep_states=True)
+            _, lat = jax.vmap(half_extents)(tr.states)
+            d = tr.states.d[:, 0]
+            return jnp.sum(tr.collision), jnp.min(
+                jnp.minimum(d - lat[:, 0], env.road.width - d - lat[:, 0])
+            )
+
+        return jax.vmap(one)(jax.random.split(key, 8))
+
+    return run
+
+
+_SWEEPS = {}
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    case=st.sampled_from([("hwsim", 1), ("circuit", 2)]),
+    density=st.floats(1.0, 25.0),
+)
+def test_sweeping_ego_never_collides(seed, case, density):
+    """Property: the worst-case lateral driver (rollout.SweepPolicy), on either curved road,
+    one or two substeps, any density up to 25 / km / lane: no ego collision, and its box
+    never closer to a road edge than the margin allows (less the curves' tracking error)."""
+    if case not in _SWEEPS:
+        _SWEEPS[case] = _sweep_run(*case)
+    hits, edge = (np.asarray(x) for x in _SWEEPS[case](jax.random.PRNGKey(seed), density))
+    assert hits.sum() == 0
+    assert edge.min() > 0.0

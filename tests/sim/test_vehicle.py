@@ -96,3 +96,21 @@ def test_lateral_step_response_settles_without_oscillation():
         assert dd.max() <= 5.4 + 0.02, f"overshoot at {v0} m/s: {dd.max() - 5.4:.3f} m"
         assert np.all(np.diff(dd) >= -1e-4), "not monotone"
         assert abs(dd[-1] - 5.4) < 0.02
+
+
+def test_track_is_the_controllers_then_rk4_in_substeps():
+    """`track` (one MDP step) = lateral/longitudinal control then RK4, per substep."""
+    from optdrive.sim.vehicle import track
+
+    kin = (jnp.array(30.0), jnp.array(3.0), jnp.array(0.05), jnp.array(25.0))
+    v_ref, d_ref, length = jnp.array(27.0), jnp.array(5.4), jnp.array(4.5)
+    for substeps in (1, 3):
+        h = DT / substeps
+        want = kin
+        for _ in range(substeps):
+            s, d, g, v = want
+            a = longitudinal_control(v_ref - v, v, P, h)
+            delta = lateral_control(d_ref - d, CIRCUIT, s, d, g, v, length, P, h)
+            want = rk4_step(CIRCUIT, s, d, g, v, a, delta, length, P.lr_frac, h)
+        got = track(CIRCUIT, P, kin, v_ref, d_ref, length, DT, substeps)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6)

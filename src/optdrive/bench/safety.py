@@ -1,5 +1,6 @@
-"""`optdrive bench safety`: random masters in every mode, and the IDM/MOBIL ego, on traffic
-from calm to dense; counts ego collisions, bound violations, collisions between other
+"""`optdrive bench safety`: random masters in every mode, the IDM/MOBIL ego and the sweep
+driver (full lateral authority, edge to edge: `rollout.SweepPolicy`), on traffic from calm
+to dense; counts ego collisions, bound violations, collisions between other
 vehicles and lane changes per cell.
 
 Cells: road preset x traffic mix (sim.config.TRAFFIC_MIXES) x density, plus the cut-in
@@ -23,7 +24,7 @@ import jax.numpy as jnp
 
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.options.modes import MODES
-from optdrive.rollout import IDMPolicy, RandomPolicy, rollout
+from optdrive.rollout import IDMPolicy, RandomPolicy, SweepPolicy, rollout
 from optdrive.rollout.metrics import lane_change_steps
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
@@ -34,16 +35,19 @@ CUT_IN_STEPS = 150
 """Episode length (steps) of the cut-in cells: the cut-in is over within a few seconds."""
 ROADS = ("circuit", "hwsim")
 """The road presets with curves (the paper's 3-lane highway of straight and curved parts)."""
-DRIVERS = (*MODES, "idm")
+DRIVERS = (*MODES, "idm", "sweep")
+CONTINUOUS_DRIVERS = {"idm": IDMPolicy, "sweep": lambda env: SweepPolicy()}
+"""Fixed drivers of the continuous mode, by name: policy(env)."""
 
 
 def _cell_runner(env: Env, driver: str, steps: int):
     """jit(run(keys (B,), params batched (B,))) -> per-env totals, for one driver: counts
     (B, 6) (ego collisions, bound violations, lane changes started, completed, steps with
     collisions between others, those collisions) and the completed changes' time (B,) (s)."""
-    mode = "continuous" if driver == "idm" else driver
+    fixed = CONTINUOUS_DRIVERS.get(driver)
+    mode = driver if fixed is None else "continuous"
     he = HierarchicalEnv(env, mode)
-    policy = IDMPolicy(env) if driver == "idm" else RandomPolicy(mode)
+    policy = RandomPolicy(mode) if fixed is None else fixed(env)
 
     def run_one(key, params):
         tr = rollout(he, policy, key, steps, params=params, autoreset=True)
@@ -80,7 +84,7 @@ class SafetyBench:
     """Environments per cell (at the default steps, each runs for a whole 5000-step episode
     at --steps 2000000)."""
     drivers: tuple[str, ...] = DRIVERS
-    """Which drivers: continuous, options, combined, hybrid, idm."""
+    """Which drivers: continuous, options, combined, hybrid (random masters), idm, sweep."""
     no_safety_too: bool = True
     """Also run the random masters with the safety layer off and report their collisions."""
     seed: int = 0

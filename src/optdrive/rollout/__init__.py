@@ -1,13 +1,22 @@
 """Rollouts: policies drive a HierarchicalEnv in one `lax.scan`; one metrics set over them."""
 
 from optdrive.rollout.core import Trajectory, rollout, rollouts
-from optdrive.rollout.policy import FIXED, IDMPolicy, Policy, RandomPolicy, ZeroPolicy, fixed_policy
+from optdrive.rollout.policy import (
+    FIXED,
+    IDMPolicy,
+    Policy,
+    RandomPolicy,
+    SweepPolicy,
+    ZeroPolicy,
+    fixed_policy,
+)
 
 __all__ = [
     "FIXED",
     "IDMPolicy",
     "Policy",
     "RandomPolicy",
+    "SweepPolicy",
     "Trajectory",
     "ZeroPolicy",
     "fixed_policy",

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import jax
 import jax.numpy as jnp
 
 from optdrive.options.hierarchy import HierState
@@ -50,6 +51,28 @@ class ZeroPolicy:
         return jnp.zeros(2, jnp.float32)
 
 
+@dataclass(frozen=True)
+class SweepPolicy:
+    """Full lateral authority, edge to edge (continuous mode): a worst case for safety.
+
+    It steers as hard as the bounds allow in the direction it is heading (left from
+    straight) and turns round only where that bound has closed (less than 5 cm left), so
+    it sweeps across the road pushing into every lateral bound at the heading it has
+    built up, as the one learned ego that left the road did. Speed: uniformly random.
+    """
+
+    mode: str = "continuous"
+
+    def act(self, key, state, obs, params, env_params):
+        sim = state.sim
+        _, _, dd_lo, dd_hi = sim.bounds
+        right = sim.gamma[0] < 0.0
+        closed = jnp.where(right, dd_lo > -0.05, dd_hi < 0.05)
+        go_right = right != closed
+        x_v = jax.random.uniform(key, (), minval=-1.0, maxval=1.0)
+        return jnp.stack([x_v, jnp.where(go_right, -1.0, 1.0)])
+
+
 @dataclass(frozen=True, eq=False)
 class IDMPolicy:
     """The IDM/MOBIL reference ego (continuous mode): the traffic's own logic at the speed
@@ -62,12 +85,12 @@ class IDMPolicy:
         return idm_ego_action(self.env, state.sim, env_params)
 
 
-FIXED = ("idm", "random", "zero")
+FIXED = ("idm", "random", "sweep", "zero")
 """Names of the fixed (not learned) policies, for `fixed_policy`."""
 
 
 def fixed_policy(name: str, env: Env, mode: str = "continuous") -> Policy:
-    """The fixed policy `name` (one of FIXED) driving `mode` (idm and zero: continuous)."""
+    """The fixed policy `name` (one of FIXED) driving `mode` (idm, sweep and zero: continuous)."""
     get_mode(mode)
     if name == "random":
         return RandomPolicy(mode)
@@ -75,4 +98,4 @@ def fixed_policy(name: str, env: Env, mode: str = "continuous") -> Policy:
         raise ValueError(f"policy={name!r}: must be one of {FIXED}")
     if mode != "continuous":
         raise ValueError(f"policy={name!r} drives the continuous mode, not mode={mode!r}")
-    return IDMPolicy(env) if name == "idm" else ZeroPolicy()
+    return {"idm": IDMPolicy(env), "sweep": SweepPolicy(), "zero": ZeroPolicy()}[name]

@@ -20,7 +20,7 @@ from optdrive.sim.safety import ego_bounds, sigma_pwl, sigma_pwl_inv
 from optdrive.sim.scenarios import SCENARIO_FNS
 from optdrive.sim.state import SimState
 from optdrive.sim.traffic import traffic_actions
-from optdrive.sim.vehicle import lateral_control, longitudinal_control, rk4_step
+from optdrive.sim.vehicle import track
 
 
 def select_tree(cond, on_true, on_false):
@@ -50,7 +50,8 @@ class Env:
     # ---- pieces -------------------------------------------------------------------------
     def with_bounds(self, state: SimState, params: EnvParams) -> SimState:
         """`state` with its cached ego bounds recomputed."""
-        b = ego_bounds(self.road, params, state, self.config.d_max)
+        cfg = self.config
+        b = ego_bounds(self.road, params, state, cfg.d_max, motion=(cfg.dt, cfg.substeps))
         return state.replace(bounds=jnp.stack(b).astype(jnp.float32))
 
     def observe(self, state: SimState, params: EnvParams) -> jnp.ndarray:
@@ -104,16 +105,8 @@ class Env:
         tgt = jnp.where(is_ego, road.lane_of(state.d[0] + dd_e), tgt)
         v_ref, d_ref = state.v + dv, state.d + dd
 
-        h = cfg.sim_dt
-
-        def substep(_, kin):
-            s, d, g, v = kin
-            a = longitudinal_control(v_ref - v, v, params, h)
-            delta = lateral_control(d_ref - d, road, s, d, g, v, state.length, params, h)
-            return rk4_step(road, s, d, g, v, a, delta, state.length, params.lr_frac, h)
-
         kin = (state.s, state.d, state.gamma, state.v)
-        s, d, g, v = jax.lax.fori_loop(0, cfg.substeps, substep, kin)
+        s, d, g, v = track(road, params, kin, v_ref, d_ref, state.length, cfg.dt, cfg.substeps)
         valid = state.valid
         new = state.replace(
             s=jnp.where(valid, s, state.s),

@@ -7,12 +7,21 @@ It keeps the follower able to stop behind a leader that brakes at b as hard as i
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
+from optdrive.sim.collisions import half_extents
 from optdrive.sim.road import Road
 from optdrive.sim.state import SimState
+from optdrive.sim.vehicle import nominal_steer, slip_angle, track
 
 BIG = 1e6
+REACH_STEPS = 6
+"""Steps (after the bounded one) over which the ego's path is simulated while it keeps its
+offset: time to take out any heading error it can build up at speed (docs/design.md §5)."""
+SEARCH_ITERS = 5
+"""Bisection steps per lateral bound (`lateral_motion_bounds`): the 2.5 m of references
+that one step's steering spans (0.2 rad / k_d), halved 5 times: within 8 cm."""
 
 
 def braking_ok(gap, v_follower, v_leader, b, x_safe):
@@ -63,13 +72,17 @@ def entering_band(road: Road, state: SimState, de, half_w, horizon):
     return crosses(state.d, tgt) | crosses(state.d, reach)
 
 
-def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
+def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None, motion=None):
     """Action bounds of the ego (vehicle 0): (dv_lo, dv_hi, dd_lo, dd_hi), each () (m/s, m).
 
     ego_vd: optional (v, d) () (m/s, m) of the ego in place of state.v[0], state.d[0]
     (the other vehicles as in `state`). Safe moves the ego this way: under vmap over the
     ego's (v, d), only the terms that depend on the ego are then batched, not every
     per-vehicle one.
+    motion: optional (dt (s), substeps) of the step the bounds are for. With it the
+    lateral bounds also keep the ego's own motion inside the free interval
+    (`lateral_motion_bounds`): the bounds the environment applies. Without it they bound
+    where the ego's centre may go (Safe's targets at states the ego is not in).
 
     - dv_hi: below the speed that keeps the criterion with every visible leader that
       overlaps the ego's lateral band or is about to (`entering_band`), and with a
@@ -85,21 +98,25 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     se, de, ve = state.s[0], state.d[0], state.v[0]
     if ego_vd is not None:  # the arrays' entry 0 is never read below: `others` masks it
         ve, de = ego_vd
-    le, we = state.length[0], state.width[0]
+    we = state.width[0]
     ds = road.delta_s(se, state.s) * gap_scale(road)  # (N,)
     others = state.valid & (jnp.arange(state.n) != 0)
     on = params.safety_layer > 0.5  # off: physical limits and road edges only
     visible = others & (jnp.abs(ds) <= d_max) & on
-    gap = jnp.abs(ds) - 0.5 * (le + state.length)
-    half_w = 0.5 * (we + state.width) + params.margin_d
-    overlap = jnp.abs(state.d - de) < half_w
+    # boxes grow with their heading error (collisions.half_extents): a vehicle changing
+    # lanes is wider than its width, and the ego's own heading widens its band
+    lon, lat = half_extents(state)
+    lon_e, lat_e = lon[0], lat[0]
+    gap = jnp.abs(ds) - (lon_e + lon)
+    half_w = 0.5 * we + lat + params.margin_d  # where the ego's centre may go (straight)
+    overlap = jnp.abs(state.d - de) < half_w + (lat_e - 0.5 * we)
     # for the speed bounds, also those about to share the ego's band (see below)
     longitudinal = overlap | entering_band(road, state, de, half_w, ve / b)
     ahead = ds >= 0.0
 
     lead = visible & longitudinal & ahead
     v_hi = jnp.min(jnp.where(lead, max_follower_speed(gap, state.v, b, xs), BIG))
-    occluded = max_follower_speed(d_max - 0.5 * le, 0.0, b, xs)
+    occluded = max_follower_speed(d_max - 0.5 * state.length[0], 0.0, b, xs)
     v_hi = jnp.where(on, jnp.minimum(v_hi, occluded), v_hi)
     margin_v = jnp.where(on, params.margin_v, 0.0)
     dv_hi = jnp.minimum(v_hi - margin_v, params.v_max) - ve
@@ -135,7 +152,120 @@ def ego_bounds(road: Road, params, state: SimState, d_max: float, ego_vd=None):
     stay = jnp.clip(0.0, dd_hi, dd_lo)  # used only where dd_lo > dd_hi
     bad = dd_lo > dd_hi
     dd_lo, dd_hi = jnp.where(bad, stay, dd_lo), jnp.where(bad, stay, dd_hi)
+    if motion is not None:
+        m_lo, m_hi = lateral_motion_bounds(road, params, state, dd_lo, dd_hi, *motion)
+        dd_lo, dd_hi = jnp.where(bad, dd_lo, m_lo), jnp.where(bad, dd_hi, m_hi)
     return dv_lo, dv_hi, dd_lo, dd_hi
+
+
+def box_reach(road: Road, params, state: SimState, dd, dt: float, substeps: int):
+    """Lowest and highest lateral edge () (m) of the ego's box along its path from a step
+    that tracks the reference d + dd (m) until its heading error is gone.
+
+    The path: that step, then REACH_STEPS steps keeping the offset reached (Delta-d = 0,
+    the emergency option's lateral action and what sigma_pwl maps x = 0 to), at the
+    present speed (the distance a heading error carries the ego sideways hardly depends
+    on the speed), then the distance the heading error left after them still carries it
+    at full counter-steer on the tightest curve: (1 - cos gamma) / (sin beta_max / l_r -
+    kappa_max) (m).
+    """
+    s, d, g, v, le, we = (
+        x[0] for x in (state.s, state.d, state.gamma, state.v, state.length, state.width)
+    )
+
+    def extent(kin):
+        _, dk, gk, _ = kin
+        lat = 0.5 * (le * jnp.abs(jnp.sin(gk)) + we * jnp.cos(gk))
+        return dk - lat, dk + lat
+
+    kin = track(road, params, (s, d, g, v), v, d + dd, le, dt, substeps)
+    lo, hi = extent(kin)
+
+    def keep(_, carry):
+        kin, lo, hi = carry
+        kin = track(road, params, kin, kin[3], kin[1], le, dt, substeps)
+        lo_k, hi_k = extent(kin)
+        return kin, jnp.minimum(lo, lo_k), jnp.maximum(hi, hi_k)
+
+    kin, lo, hi = jax.lax.fori_loop(0, REACH_STEPS, keep, (kin, lo, hi))
+    lr = params.lr_frac * le
+    k_max = float(abs(road.seg_kappa).max())
+    k_max = k_max / (1.0 - k_max * 0.5 * road.width)  # in the lane farthest inside
+    turn = jnp.sin(slip_angle(params.steer_max, params.lr_frac)) / lr - k_max  # (rad/m)
+    tail = (1.0 - jnp.cos(kin[2])) / jnp.maximum(turn, 1e-6)
+    lo = jnp.minimum(lo, lo - jnp.where(kin[2] < 0.0, tail, 0.0))
+    hi = jnp.maximum(hi, hi + jnp.where(kin[2] > 0.0, tail, 0.0))
+    return lo, hi
+
+
+def _bisect(q, a, b, iters: int):
+    """Bracket [a, b] () of the root of q (increasing), q(a) < 0 <= q(b), halved `iters`
+    (static) times. Both ends stay points where q was evaluated (or the given ends), so
+    an end returned as a bound is a checked one."""
+
+    def step(_, c):
+        a, b = c
+        x = 0.5 * (a + b)
+        right = q(x) < 0.0  # the root lies right of x
+        return jnp.where(right, x, a), jnp.where(right, b, x)
+
+    return jax.lax.fori_loop(0, iters, step, (a, b))
+
+
+def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt, substeps):
+    """The lateral bounds (dd_lo, dd_hi) () (m) narrowed to the references from which the
+    ego's box stays inside the free interval until it has straightened (`box_reach`).
+
+    [dd_lo, dd_hi] bound where the ego's centre may go; its box may reach half its width
+    beyond. The ego cannot stop sideways at once: steering hard towards a bound builds a
+    heading error that carries it past the bound, and widens its box, before the
+    controller has straightened it: off the road, or into a car beside it. This is the
+    braking criterion's idea applied to lateral motion: a reference is allowed only if the
+    ego can still straighten inside the interval afterwards. Keeping (0) stays allowed
+    where it was (its path is the tail of the path checked one step earlier), so the
+    bounds stay feasible wherever the interval does not shrink. Where no reference keeps
+    the box inside, both bounds are the midpoint of the two one-sided limits.
+
+    The box's reach grows with the reference (more steering, more heading). With one
+    substep, references beyond those that saturate the steering give the same step, so
+    the search runs inside that window.
+    """
+    de, we = state.d[0], state.width[0]
+    e_lo, e_hi = de + dd_lo - 0.5 * we, de + dd_hi + 0.5 * we
+    a, b = dd_lo, dd_hi
+    if substeps == 1:
+        nom = nominal_steer(
+            road, state.s[0], de, state.gamma[0], state.v[0], state.length[0], params, dt
+        )
+        a = jnp.clip((-params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
+        b = jnp.clip((params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
+
+    def reach(dd):
+        return jnp.stack(box_reach(road, params, state, dd, dt, substeps))
+
+    r_a, r_b = reach(a), reach(b)  # (lowest, highest) box edge from each end
+    # both limits as roots of functions increasing with the reference: the box's high edge
+    # minus e_hi (feasible below 0), its low edge minus e_lo (feasible from 0 up)
+    sides = jnp.asarray([1.0, -1.0])
+    q_a = r_a - jnp.stack([e_lo, e_hi])
+    q_b = r_b - jnp.stack([e_lo, e_hi])
+
+    def search(side):
+        def q(dd):
+            r = reach(dd)
+            return jnp.where(side > 0, r[1] - e_hi, r[0] - e_lo)
+
+        return _bisect(q, a, b, SEARCH_ITERS)
+
+    # brackets without a sign change are decided at the ends (the search result unused)
+    a_end, b_end = jax.vmap(search)(sides)  # (2,) each: the high side, the low side
+    # high side: the largest reference whose box stays below e_hi
+    hi = jnp.where(q_b[1] <= 0.0, dd_hi, jnp.where(q_a[1] > 0.0, dd_lo, a_end[0]))
+    # low side: the smallest reference whose box stays above e_lo
+    lo = jnp.where(q_a[0] >= 0.0, dd_lo, jnp.where(q_b[0] < 0.0, dd_hi, b_end[1]))
+    mid = 0.5 * (lo + hi)
+    bad = lo > hi
+    return jnp.where(bad, mid, lo), jnp.where(bad, mid, hi)
 
 
 def _reference(lo, hi, eps):

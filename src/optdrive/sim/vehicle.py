@@ -10,6 +10,7 @@ Exact on curved roads: no projection search is needed.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from optdrive.sim.road import Road
@@ -74,11 +75,34 @@ def lateral_control(dd, road: Road, s, d, gamma, v, length, params, dt):
     beta_nom = (-gamma + dt/2 v kappa_eff) / (1 + dt/2 v / l_r). Aligning at the step start
     instead would overshoot the heading whenever dt v / l_r > 1 (e.g. 30 m/s, 0.1 s).
     """
+    delta_nom = nominal_steer(road, s, d, gamma, v, length, params, dt)
+    return jnp.clip(delta_nom + params.k_d * dd, -params.steer_max, params.steer_max)
+
+
+def nominal_steer(road: Road, s, d, gamma, v, length, params, dt):
+    """delta_nom (rad) of `lateral_control`, before the input limit."""
     lr = params.lr_frac * length
     kappa = road.curvature(s)
     kappa_eff = kappa / (1.0 - kappa * (d - 0.5 * road.width))
     half = 0.5 * dt * v
     beta_nom = (-gamma + half * kappa_eff) / (1.0 + half / lr)
     beta_nom = jnp.clip(beta_nom, -0.5, 0.5)
-    delta_nom = jnp.arctan(jnp.tan(beta_nom) / params.lr_frac)
-    return jnp.clip(delta_nom + params.k_d * dd, -params.steer_max, params.steer_max)
+    return jnp.arctan(jnp.tan(beta_nom) / params.lr_frac)
+
+
+def track(road: Road, params, kin, v_ref, d_ref, length, dt, substeps: int):
+    """One MDP step of `dt` (s): the controllers track the held references v_ref (m/s) and
+    d_ref (m) over `substeps` (static) RK4 steps. kin = (s, d, gamma, v) (..., N).
+
+    Returns the new (s, d, gamma, v). The one home of a step's motion: the environment
+    moves every vehicle with it, and the safety bounds predict the ego's path with it.
+    """
+    h = dt / substeps
+
+    def substep(_, kin):
+        s, d, g, v = kin
+        a = longitudinal_control(v_ref - v, v, params, h)
+        delta = lateral_control(d_ref - d, road, s, d, g, v, length, params, h)
+        return rk4_step(road, s, d, g, v, a, delta, length, params.lr_frac, h)
+
+    return jax.lax.fori_loop(0, substeps, substep, tuple(kin))
