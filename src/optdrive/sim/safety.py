@@ -16,9 +16,11 @@ from optdrive.sim.state import SimState
 from optdrive.sim.vehicle import nominal_steer, slip_angle, track
 
 BIG = 1e6
-REACH_STEPS = 6
+REACH_STEPS = 3
 """Steps (after the bounded one) over which the ego's path is simulated while it keeps its
-offset: time to take out any heading error it can build up at speed (docs/design.md §5)."""
+offset. At speed the controller takes out about 0.08 rad of heading error per step, so
+three cover any lane change; `box_reach`'s analytic tail covers what is left (slower, or
+turned harder). Each step costs as much as the rest of the bounds: docs/results, bench."""
 SEARCH_ITERS = 5
 """Bisection steps per lateral bound (`lateral_motion_bounds`): the 2.5 m of references
 that one step's steering spans (0.2 rad / k_d), halved 5 times: within 8 cm."""
