@@ -248,14 +248,19 @@ def _merge_case(name):
     circuit at 30 vehicles / km / lane of IDM / MOBIL traffic (131 vehicles), 64 envs from
     split(PRNGKey(12345), 64); envs 7 and 20 collided at steps 4255 and 4599."""
     from optdrive.sim.env import Env
-    from optdrive.sim.state import SimState
 
     env = Env(SimConfig(road="circuit", n_vehicles=131))
-    with np.load(Path(__file__).parent / "data" / "merge_beside_ego.npz") as f:
-        arrays = {k.split("/")[1]: jnp.asarray(f[k]) for k in f.files if k.startswith(name)}
+    return (env, *_recorded(env, env.default_params, "merge_beside_ego.npz", name))
+
+
+def _recorded(env, params, file, name):
+    """(state with its bounds, actions (T, 2)) recorded as `name/<field>` in data/`file`."""
+    from optdrive.sim.state import SimState
+
+    with np.load(Path(__file__).parent / "data" / file) as f:
+        arrays = {k.split("/")[1]: jnp.asarray(f[k]) for k in f.files if k.startswith(name + "/")}
     actions = arrays.pop("actions")
-    state = env.with_bounds(SimState(**arrays), env.default_params)
-    return env, state, actions
+    return env.with_bounds(SimState(**arrays), params), actions
 
 
 @pytest.mark.parametrize("name", ["env7", "env20"])
@@ -356,15 +361,11 @@ def test_no_collision_when_the_ego_sweeps_across_the_road():
     held for 3 s more: the box now stays on the road, because the bounds narrowed."""
     from optdrive.sim.collisions import half_extents
     from optdrive.sim.env import Env
-    from optdrive.sim.state import SimState
 
     params = EnvParams(rule_slow_lo=-10.0, rule_slow_hi=-5.0)  # the run's traffic (varied)
     env = Env(SimConfig(road="circuit", n_vehicles=50), params)
-    with np.load(Path(__file__).parent / "data" / "off_road_sweep.npz") as f:
-        arrays = {k.split("/")[1]: jnp.asarray(f[k]) for k in f.files}
-    actions = arrays.pop("actions")
+    state, actions = _recorded(env, params, "off_road_sweep.npz", "seed9")
     actions = jnp.concatenate([actions, jnp.tile(actions[-1:], (30, 1))])
-    state = env.with_bounds(SimState(**arrays), params)
 
     @jax.jit
     def replay(state):

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.options.modes import MODES
-from optdrive.rollout import IDMPolicy, RandomPolicy, SweepPolicy, rollout
+from optdrive.rollout import fixed_policy, rollout
 from optdrive.rollout.metrics import lane_change_steps
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
@@ -35,19 +35,19 @@ CUT_IN_STEPS = 150
 """Episode length (steps) of the cut-in cells: the cut-in is over within a few seconds."""
 ROADS = ("circuit", "hwsim")
 """The road presets with curves (the paper's 3-lane highway of straight and curved parts)."""
-DRIVERS = (*MODES, "idm", "sweep")
-CONTINUOUS_DRIVERS = {"idm": IDMPolicy, "sweep": lambda env: SweepPolicy()}
-"""Fixed drivers of the continuous mode, by name: policy(env)."""
+FIXED_DRIVERS = ("idm", "sweep")
+"""Fixed drivers of the continuous mode (`rollout.fixed_policy`); the modes get random masters."""
+DRIVERS = (*MODES, *FIXED_DRIVERS)
 
 
 def _cell_runner(env: Env, driver: str, steps: int):
     """jit(run(keys (B,), params batched (B,))) -> per-env totals, for one driver: counts
     (B, 6) (ego collisions, bound violations, lane changes started, completed, steps with
     collisions between others, those collisions) and the completed changes' time (B,) (s)."""
-    fixed = CONTINUOUS_DRIVERS.get(driver)
-    mode = driver if fixed is None else "continuous"
+    fixed = driver in FIXED_DRIVERS
+    mode = "continuous" if fixed else driver
     he = HierarchicalEnv(env, mode)
-    policy = RandomPolicy(mode) if fixed is None else fixed(env)
+    policy = fixed_policy(driver if fixed else "random", env, mode)
 
     def run_one(key, params):
         tr = rollout(he, policy, key, steps, params=params, autoreset=True)

@@ -11,12 +11,15 @@ from optdrive.sim.road import Road
 from optdrive.sim.state import SimState
 
 
+def box_half_extents(length, width, gamma):
+    """Longitudinal and lateral half extents (...) (m) of a box turned gamma (rad)."""
+    c, s = jnp.abs(jnp.cos(gamma)), jnp.abs(jnp.sin(gamma))
+    return 0.5 * (length * c + width * s), 0.5 * (length * s + width * c)
+
+
 def half_extents(state: SimState):
     """Longitudinal and lateral half extents (N,) (m) of each box under its heading."""
-    c, s = jnp.abs(jnp.cos(state.gamma)), jnp.abs(jnp.sin(state.gamma))
-    lon = 0.5 * (state.length * c + state.width * s)
-    lat = 0.5 * (state.length * s + state.width * c)
-    return lon, lat
+    return box_half_extents(state.length, state.width, state.gamma)
 
 
 def off_road(road: Road, state: SimState):

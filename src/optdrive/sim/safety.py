@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from optdrive.sim.collisions import half_extents
+from optdrive.sim.collisions import box_half_extents, half_extents
 from optdrive.sim.road import Road
 from optdrive.sim.state import SimState
 from optdrive.sim.vehicle import nominal_steer, slip_angle, track
@@ -177,7 +177,7 @@ def box_reach(road: Road, params, state: SimState, dd, dt: float, substeps: int)
 
     def extent(kin):
         _, dk, gk, _ = kin
-        lat = 0.5 * (le * jnp.abs(jnp.sin(gk)) + we * jnp.cos(gk))
+        lat = box_half_extents(le, we, gk)[1]
         return dk - lat, dk + lat
 
     kin = track(road, params, (s, d, g, v), v, d + dd, le, dt, substeps)
