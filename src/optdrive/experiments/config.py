@@ -165,7 +165,11 @@ def shipped_setups(setups) -> tuple[str, ...]:
 
 
 def _paper() -> Sweep:
-    return Sweep(budget="paper", setups=SETUPS, train=TrainConfig(), test_steps=5000)
+    # two 5-seed groups per setup: eight units keep both cores of a 2-core machine busy to
+    # the end (the slowest setup's two groups run side by side last), and each unit is half
+    # as long to lose to a stop; per seed-step a 5-seed program runs as fast as a 10-seed
+    # one (docs/results/README.md, `paper/`)
+    return Sweep(budget="paper", setups=SETUPS, train=TrainConfig(), test_steps=5000, seed_groups=2)
 
 
 def _tiny() -> Sweep:
