@@ -255,6 +255,9 @@ class Reproduce:
     """Print the claims table as one JSON object at the end."""
     progress: bool = True
     """Show the running units' progress (live on a terminal, plain lines otherwise)."""
+    allow_code_change: bool = False
+    """Resume although finished units ran on other code of sim/options/agents/rollout/
+    train than this source (refused by default: their results would not match)."""
 
 
 class _Echo:
@@ -274,7 +277,10 @@ def reproduce(cmd: Reproduce) -> dict:
     sweep = cmd.change.apply(budget_sweep(cmd.budget))
     echo = _Echo(sys.stderr if cmd.json else sys.stdout)
     cache = None if cmd.compile_cache == "none" else cmd.compile_cache
-    data = run(sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache, cmd.progress)
+    data = run(
+        sweep, cmd.out, cmd.executor, cmd.address, cmd.workers, echo, cache, cmd.progress,
+        cmd.allow_code_change,
+    )  # fmt: skip
     if cmd.json:
         print(json.dumps({"out": str(cmd.out), "claims": data["claims"]}))
     else:

@@ -17,6 +17,7 @@ from pathlib import Path
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.executors import check_executor, make_executor
 from optdrive.experiments.progress import Display, training_eta, unit_status
+from optdrive.experiments.provenance import check_finished_units
 from optdrive.experiments.units import UNIT_DIR, finished, load_sweep, run_unit
 
 POLL_S = 2.0  # how often the progress view reads the running units' logs
@@ -55,12 +56,14 @@ def _log(out: Path, event: dict) -> None:
 def run_units(
     sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
     workers: int = 0, echo=print, compile_cache: str | None = "", progress: bool = False,
+    allow_code_change: bool = False,
 ) -> dict:  # fmt: skip
     """Run every unfinished unit of `sweep` into `out`; returns {unit name: result}.
 
     compile_cache: folder of JAX's persistent compilation cache shared by the units
     ("": out/.jax_cache; None: no cache). progress: show the running units' progress
-    through `echo`'s stream (experiments.progress)."""
+    through `echo`'s stream (experiments.progress). allow_code_change: resume although
+    finished units ran on other result code (experiments.provenance); refused otherwise."""
     out = Path(out)
     check_executor(executor, address)  # before anything is written
     if compile_cache == "":
@@ -69,6 +72,8 @@ def run_units(
     units = sweep.units()
     results = {u.name: finished(out, u) for u in units}
     todo = [u for u in units if results[u.name] is None]
+    if todo:  # a finished sweep only reports what it holds
+        check_finished_units(results, allow_code_change, echo)
     echo(f"{out}: {len(units) - len(todo)} of {len(units)} units done, {len(todo)} to run")
     if not todo:
         return results
@@ -122,12 +127,15 @@ def run_units(
 def reproduce(
     sweep: Sweep, out: Path, executor: str = "local", address: str | None = None,
     workers: int = 0, echo=print, compile_cache: str | None = "", progress: bool = False,
+    allow_code_change: bool = False,
 ) -> dict:  # fmt: skip
     """Run the sweep (resuming a partial one in `out`) and write its report; returns
     the report's results dict (also out/results.json)."""
     from optdrive.experiments.report import write_report
 
     t0 = time.perf_counter()
-    results = run_units(sweep, out, executor, address, workers, echo, compile_cache, progress)
+    results = run_units(
+        sweep, out, executor, address, workers, echo, compile_cache, progress, allow_code_change
+    )
     wall = time.perf_counter() - t0
     return write_report(Path(out), sweep, results, invocation_wall_s=wall, executor=executor)

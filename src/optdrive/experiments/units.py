@@ -51,7 +51,7 @@ def code_commit() -> str | None:
     to tracked files), or None outside a git checkout: recorded with every unit."""
     import subprocess
 
-    src = Path(__file__).resolve().parent
+    src = Path(__file__).resolve().parents[1]  # src/optdrive: the whole package
     try:
         head = subprocess.run(
             ["git", "-C", str(src), "rev-parse", "--short", "HEAD"],
