@@ -1,15 +1,18 @@
-"""The one ego collision of the paper run so far: continuous, seed 9, the evaluation after
-episode 170, its episode 6, at step 4003, with no bound violation. From the repository root:
+"""The one ego collision of the first paper run (before the safety fix of 2399fb7):
+continuous, seed 9, the evaluation after episode 170, its episode 6, at step 4003, with no
+bound violation. On the fixed code it has none. From the repository root:
 
-    cp -r docs/results/paper runs/paper && python docs/results/paper/reproduce_collision.py
+    python docs/results/paper_collision/reproduce_collision.py
 """
+
+from pathlib import Path
 
 import jax
 import numpy as np
 
 from optdrive.train.policy import Run
 
-run = Run.load("runs/paper/train/continuous-g0", "170")
+run = Run.load(Path(__file__).parent / "train" / "continuous-g0", "170")
 key = run.trainer.eval_key(jax.random.PRNGKey(run.config.seed), 170)
 m = run.trainer.evaluate(run.params, key)  # the training loop's evaluation: (seeds, episodes)
 c = np.asarray(m["collisions"])
