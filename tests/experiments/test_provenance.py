@@ -12,6 +12,7 @@ from optdrive.experiments.provenance import (
     RESULT_CODE,
     changed_since,
     check_finished_units,
+    code_commit,
     stale_units,
 )
 
@@ -81,3 +82,13 @@ def test_a_resume_over_units_of_other_code_is_refused_unless_allowed(repo):
     check_finished_units(results, True, said.append, pkg)
     assert any("warning" in s for s in said) and any("train-options-g0" in s for s in said)
     check_finished_units({"train-options-g1": {"commit": now}}, False, said.append, pkg)
+
+
+def test_the_commit_recorded_says_when_the_tree_had_uncommitted_changes(repo, tmp_path):
+    pkg, first = repo
+    assert code_commit(pkg) == first
+    (pkg / "sim" / "new.py").write_text("y = 1\n")  # untracked: not part of what ran
+    assert code_commit(pkg) == first
+    (pkg / "experiments" / "a.py").write_text("x = 5\n")
+    assert code_commit(pkg) == first + "+dirty"
+    assert code_commit(tmp_path.parent) is None  # not a checkout

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from optdrive.experiments.units import Unit, code_commit, finished, load_sweep, selected_run
+from optdrive.experiments.provenance import code_commit
+from optdrive.experiments.units import Unit, finished, load_sweep, selected_run
 from optdrive.train.pretrained import PRETRAINED_DIR, export
 
 

@@ -2,7 +2,7 @@
 
 A sweep done in parts (one sitting each, possibly on other machines) mixes its units'
 results into one report. That is only sound while the code that makes those results is
-the same: every unit records the git commit it ran at (`units.code_commit`), and before
+the same: every unit records the git commit it ran at (`code_commit`), and before
 a sweep resumes, `stale_units` compares each one's commit with the source tree here over
 `RESULT_CODE`, the packages whose changes change a unit's numbers.
 """
@@ -24,6 +24,19 @@ def _git(src: Path, *args: str) -> subprocess.CompletedProcess:
 
 
 PACKAGE = Path(__file__).resolve().parents[1]  # src/optdrive
+
+
+def code_commit(src: Path = PACKAGE) -> str | None:
+    """The git commit of the source in `src` ('+dirty' with uncommitted changes to its
+    tracked files), or None outside a git checkout: recorded with every unit."""
+    try:
+        head = _git(src, "rev-parse", "--short", "HEAD")
+        dirty = _git(src, "status", "--porcelain", "-uno", "--", str(src))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0 or dirty.returncode != 0:
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
 def changed_since(commit: str, src: Path = PACKAGE) -> list[str] | None:

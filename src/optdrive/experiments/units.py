@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep, Unit
+from optdrive.experiments.provenance import code_commit
 
 UNIT_DIR, TRAIN_DIR, TEST_DIR, GIF_DIR = "units", "train", "tests", "gifs"
 
@@ -44,32 +45,6 @@ def finished(out: Path, unit: Unit) -> dict | None:
         raise ValueError(
             f"{path}: unreadable unit result ({e}); delete it to redo the unit"
         ) from None
-
-
-def code_commit() -> str | None:
-    """The git commit of the optdrive source that runs ('+dirty' with uncommitted changes
-    to tracked files), or None outside a git checkout: recorded with every unit."""
-    import subprocess
-
-    src = Path(__file__).resolve().parents[1]  # src/optdrive: the whole package
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(src), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(src), "status", "--porcelain", "-uno", "--", "."],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head + ("+dirty" if dirty else "")
 
 
 def host() -> dict:
