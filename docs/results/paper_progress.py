@@ -14,7 +14,7 @@ import numpy as np
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/results/paper")
 sweep = json.loads((out / "sweep.json").read_text())
-episodes, steps = sweep["train"]["episodes"], sweep["train"]["episode_steps"]
+episodes = sweep["train"]["episodes"]
 late = 2 * episodes // 3
 
 print(

@@ -13,8 +13,9 @@ import subprocess
 from pathlib import Path
 
 RESULT_CODE = ("sim", "options", "agents", "rollout", "train")
-"""Packages of optdrive (under src/optdrive) that a training or test unit's results come
-from; experiments/ (scheduling, report) and the CLI do not change them."""
+"""Packages of optdrive (under src/optdrive) that a training unit's results come from.
+A test unit's also come from experiments/drive.py and units.py, which are not checked:
+experiments/ changes (scheduling, report) would otherwise refuse every resume."""
 
 
 def _git(src: Path, *args: str) -> subprocess.CompletedProcess:
