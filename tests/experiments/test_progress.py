@@ -101,3 +101,24 @@ def test_live_bars_on_a_terminal():
     view.close()
     assert lines == ["  done x"] and "100 seed-steps/s" in tty.getvalue()
     assert "2/3" in tty.getvalue() and "units" in tty.getvalue()
+
+
+def test_wall_pace_counts_evaluations_and_checkpoints_once_a_period_was_watched():
+    from optdrive.experiments.progress import WallPace
+
+    pace = WallPace(span=10)
+    # the episodes.csv pace: 1 s per episode; 290 of 300 left
+    csv = Status("training", episodes=10, total=300, eta_s=290.0)
+    assert pace.observe("u", csv, now=100.0) == csv  # nothing watched yet
+    # episodes 11-19 at 1 s each, then episode 20 after an evaluation and a checkpoint (6 s)
+    for e in range(11, 20):
+        assert pace.observe("u", dataclasses.replace(csv, episodes=e), 100.0 + e - 10).eta_s
+    s = pace.observe("u", dataclasses.replace(csv, episodes=20, eta_s=280.0), now=115.0)
+    assert s.eta_s == pytest.approx(1.5 * 280)  # 15 s for 10 episodes, not 10
+    # a poll that sees no new episode keeps the pace; other states pass through
+    assert (
+        pace.observe("u", dataclasses.replace(csv, episodes=20, eta_s=280.0), 116.0).eta_s
+        == s.eta_s
+    )
+    q = Status("queued", total=300)
+    assert pace.observe("v", q, 0.0) is q

@@ -6,7 +6,9 @@ needs no channel to the workers and works the same for local and Ray workers.
               written since this invocation began)
   compiling   started; no episode yet (the first compile takes 20-40 s)
   training    episodes done of the budget, seed-steps/s, last evaluation score, ETA (the
-              speed of the last 10 episodes: the first one compiles)
+              speed of the last 10 episodes: the first one compiles; once the parent
+              has watched a unit for an evaluation period, the ETA is its wall-clock
+              pace, evaluations and checkpoints included: WallPace)
   testing     a test unit (no progress files; minutes at most)
 
 On a terminal: one live tqdm bar per running unit under a bar of the units done. Elsewhere
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from optdrive.experiments.config import Sweep, Unit
@@ -121,6 +123,34 @@ def training_eta(statuses: dict[str, Status], queued_train: int, total: int, wor
     left = sum(s.total - s.episodes for s in statuses.values() if s.state != "testing")
     left += queued_train * total
     return left * (sum(paces) / len(paces)) / max(1, workers)
+
+
+class WallPace:
+    """Each training unit's pace as the parent sees it: wall-clock seconds per episode over
+    at least `span` episodes, so that an evaluation and a checkpoint fall inside. The
+    episodes.csv pace counts the episode programs alone; at the paper budget evaluations
+    and checkpoints are a third of a unit (docs/results/README.md, `paper/`), and an ETA
+    from episodes alone read 36 min where 59 were left."""
+
+    def __init__(self, span: int):
+        self.span = max(1, int(span))
+        self.seen: dict[str, list[tuple[float, int]]] = {}  # name -> (time, episodes) first seen
+
+    def observe(self, name: str, status: Status, now: float) -> Status:
+        """`status` with its ETA from the wall-clock pace, once `span` episodes were watched
+        (until then the episodes.csv ETA). `now`: time.monotonic() of this poll."""
+        if status.state != "training":
+            return status
+        h = self.seen.setdefault(name, [])
+        if not h or status.episodes > h[-1][1]:
+            h.append((now, status.episodes))
+        back = [i for i, (_, e) in enumerate(h) if e <= status.episodes - self.span]
+        if not back:
+            return status
+        del h[: back[-1]]  # keep the latest observation far enough back, and what follows
+        (t0, e0), (t1, e1) = h[0], h[-1]
+        per_episode = (t1 - t0) / (e1 - e0)
+        return replace(status, eta_s=per_episode * (status.total - status.episodes))
 
 
 class Display:

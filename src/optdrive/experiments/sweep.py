@@ -16,7 +16,13 @@ from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.executors import check_executor, make_executor
-from optdrive.experiments.progress import Display, training_eta, unit_status
+from optdrive.experiments.progress import (
+    PACE_EPISODES,
+    Display,
+    WallPace,
+    training_eta,
+    unit_status,
+)
 from optdrive.experiments.provenance import check_finished_units
 from optdrive.experiments.units import UNIT_DIR, finished, load_sweep, run_unit
 
@@ -90,6 +96,8 @@ def run_units(
     running, spec = {}, sweep.to_dict()
     view = Display(len(units), len(units) - len(todo), echo, _stream(echo)) if progress else None
     say = view.say if view else echo
+    c = sweep.train
+    pace = WallPace(max(PACE_EPISODES, c.eval_every, c.checkpoint_every))
     stopped = False
     try:
         while todo or running:
@@ -108,7 +116,11 @@ def run_units(
                 if view:
                     view.unit_done()
             if view and running:
-                statuses = {u.name: unit_status(out, sweep, u, since) for u in running.values()}
+                now = time.monotonic()
+                statuses = {
+                    u.name: pace.observe(u.name, unit_status(out, sweep, u, since), now)
+                    for u in running.values()
+                }
                 queued = sum(u.kind == "train" for u in todo)
                 n = getattr(ex, "workers", None) or workers or os.cpu_count() or 1
                 view.update(statuses, training_eta(statuses, queued, sweep.train.episodes, n))
