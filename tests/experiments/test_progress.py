@@ -37,6 +37,7 @@ def test_a_unit_goes_queued_compiling_training(tmp_path):
     ep.write([{"episode": 1, "seed": s, "env_steps": 40, "wall_s": 14.0} for s in range(seeds)])
     s = unit_status(tmp_path, sw, u)
     assert s.seed_steps_per_s == pytest.approx(seeds * 40 / 14.0)  # all there is
+    assert s.eta_s is None  # the first episode compiles: no ETA from it
     ep.write([{"episode": 2, "seed": s, "env_steps": 80, "wall_s": 18.0} for s in range(seeds)])
     ev.write([{"episode": 2, "seed": s, "reward_mean": 0.6 + 0.2 * s} for s in range(seeds)])
     s = unit_status(tmp_path, sw, u)

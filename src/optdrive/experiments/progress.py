@@ -86,7 +86,8 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
 
     # the pace of the last PACE_EPISODES episodes: not the first, which compiles
     first = max(min(int(r["episode"]) for r in rows), last - PACE_EPISODES)
-    if first == last:  # one episode logged: all there is
+    compiling = first == last  # one episode logged: all there is, compilation included
+    if compiling:
         first, (w0, s0) = 0, (0.0, 0.0)
     else:
         w0, s0 = at(first)
@@ -106,7 +107,8 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         total=total,
         seed_steps_per_s=seeds * steps / wall if wall > 0 else None,
         eval_score=score,
-        eta_s=per_episode * (total - last) if per_episode else None,
+        # not from the first episode alone: its compilation made a quick unit's ETA 19 min
+        eta_s=per_episode * (total - last) if per_episode and not compiling else None,
     )
 
 
