@@ -107,7 +107,10 @@ def test_live_bars_on_a_terminal():
 def test_wall_pace_counts_evaluations_and_checkpoints_once_a_period_was_watched():
     from optdrive.experiments.progress import WallPace
 
-    pace = WallPace(span=10)
+    sw = sweep()
+    sw = dataclasses.replace(sw, train=sw.train.replace(eval_every=10, checkpoint_every=5))
+    pace = WallPace(sw)
+    assert pace.span == 10  # one evaluation period (PACE_EPISODES is 10 too)
     # the episodes.csv pace: 1 s per episode; 290 of 300 left
     csv = Status("training", episodes=10, total=300, eta_s=290.0)
     assert pace.observe("u", csv, now=100.0) == csv  # nothing watched yet

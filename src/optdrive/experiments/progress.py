@@ -86,8 +86,8 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
 
     # the pace of the last PACE_EPISODES episodes: not the first, which compiles
     first = max(min(int(r["episode"]) for r in rows), last - PACE_EPISODES)
-    compiling = first == last  # one episode logged: all there is, compilation included
-    if compiling:
+    first_only = first == last  # one episode logged: all there is, compilation included
+    if first_only:
         first, (w0, s0) = 0, (0.0, 0.0)
     else:
         w0, s0 = at(first)
@@ -107,8 +107,8 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         total=total,
         seed_steps_per_s=seeds * steps / wall if wall > 0 else None,
         eval_score=score,
-        # not from the first episode alone: its compilation made a quick unit's ETA 19 min
-        eta_s=per_episode * (total - last) if per_episode and not compiling else None,
+        # not from the first episode alone: it includes the compilation
+        eta_s=per_episode * (total - last) if per_episode and not first_only else None,
     )
 
 
@@ -129,13 +129,13 @@ def training_eta(statuses: dict[str, Status], queued_train: int, total: int, wor
 
 class WallPace:
     """Each training unit's pace as the parent sees it: wall-clock seconds per episode over
-    at least `span` episodes, so that an evaluation and a checkpoint fall inside. The
-    episodes.csv pace counts the episode programs alone; at the paper budget evaluations
-    and checkpoints are a third of a unit (docs/results/README.md, `paper/`), and an ETA
-    from episodes alone read 36 min where 59 were left."""
+    at least PACE_EPISODES episodes and one evaluation and checkpoint period, so that both
+    fall inside. The episodes.csv pace counts the episode programs alone; at the paper
+    budget evaluations and checkpoints are a third of a unit (docs/results/README.md)."""
 
-    def __init__(self, span: int):
-        self.span = max(1, int(span))
+    def __init__(self, sw: Sweep):
+        c = sw.train
+        self.span = max(PACE_EPISODES, c.eval_every, c.checkpoint_every)
         self.seen: dict[str, list[tuple[float, int]]] = {}  # name -> (time, episodes) first seen
 
     def observe(self, name: str, status: Status, now: float) -> Status:

@@ -16,13 +16,7 @@ from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.executors import check_executor, make_executor
-from optdrive.experiments.progress import (
-    PACE_EPISODES,
-    Display,
-    WallPace,
-    training_eta,
-    unit_status,
-)
+from optdrive.experiments.progress import Display, WallPace, training_eta, unit_status
 from optdrive.experiments.provenance import check_finished_units
 from optdrive.experiments.units import UNIT_DIR, finished, load_sweep, run_unit
 
@@ -96,8 +90,7 @@ def run_units(
     running, spec = {}, sweep.to_dict()
     view = Display(len(units), len(units) - len(todo), echo, _stream(echo)) if progress else None
     say = view.say if view else echo
-    c = sweep.train
-    pace = WallPace(max(PACE_EPISODES, c.eval_every, c.checkpoint_every))
+    pace = WallPace(sweep)
     stopped = False
     try:
         while todo or running:
