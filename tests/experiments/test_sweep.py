@@ -256,9 +256,10 @@ def test_the_selected_policy_ships_loads_and_drives_as_recorded(local_sweep, tmp
 def test_shipped_policies_drive_the_same_tests_and_are_reported_apart(
     local_sweep, tmp_path, monkeypatch
 ):
-    """A sweep that also tests a shipped policy runs only that unit on resume; shipped
-    here is the sweep's own selected options policy, so it drives the very same traces as
-    test-options, and the report shows it in its own section, outside the claims."""
+    """A sweep that also tests a shipped policy runs that unit after its setup's own test
+    (and no training unit again); shipped here is the sweep's own selected options policy,
+    so it drives the very same traces as test-options, and the report shows it in its own
+    section, outside the claims."""
     import shutil
 
     from optdrive.experiments.pretrained import export_sweep
@@ -272,10 +273,19 @@ def test_shipped_policies_drive_the_same_tests_and_are_reported_apart(
     shutil.copytree(src, out)
     sw = dataclasses.replace(load_sweep(src), shipped=("options",))
     (out / "sweep.json").write_text(sw.to_json())  # as if planned with it from the start
+    (out / "units" / "test-options.json").unlink()  # redone: the shipped test waits for it
     trained = (out / "units" / "train-options-g0.json").stat().st_mtime_ns
     got = reproduce(sw, out, executor="inline", echo=quiet)
 
     assert (out / "units" / "train-options-g0.json").stat().st_mtime_ns == trained
+    log = [json.loads(ln) for ln in (out / "units" / "log.jsonl").read_text().splitlines()]
+    order = [(e["event"], e["unit"]) for e in log if e["unit"].endswith("options")]
+    assert order[-4:] == [
+        ("start", "test-options"),
+        ("end", "test-options"),
+        ("start", "test-shipped-options"),
+        ("end", "test-shipped-options"),
+    ]
     sh, own = got["shipped"]["options"], got["tests"]["options"]
     assert sh["overtaking"]["d"] == own["overtaking"]["d"]
     assert sh["overtaking"]["v"] == own["overtaking"]["v"]

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.rollout import Policy, Trajectory, rollout, rollouts
+from optdrive.rollout import Policy, Trajectory, rollouts
 from optdrive.sim.config import SimConfig, sized_for
 from optdrive.sim.env import Env
 
@@ -48,25 +48,21 @@ def trace_densities(
 
 
 def trace_scenario(
-    he: HierarchicalEnv, policy: Policy, steps, episodes, key, policy_params=None
-) -> Trajectory:
-    """Trajectories (E, T) of E episodes of the env's scenario (e.g. overtaking)."""
+    he: HierarchicalEnv, policy: Policy, steps, episodes, key, policy_params=None,
+    keep_states: bool = False,
+) -> Trajectory:  # fmt: skip
+    """Trajectories (E, T) of E episodes of the env's scenario (e.g. overtaking);
+    keep_states: with every episode's states (to render one: `first_episode`)."""
 
     def run(k, pp):
-        return rollouts(he, policy, k, steps, episodes, policy_params=pp)
+        return rollouts(he, policy, k, steps, episodes, policy_params=pp, keep_states=keep_states)
 
     return _host(jax.jit(run)(key, policy_params))
 
 
-def replay_first(he: HierarchicalEnv, policy: Policy, steps, episodes, key, policy_params=None):
-    """Episode 0 of `trace_scenario(he, policy, steps, episodes, key)` again, with its
-    states (to render it): leaves (T,)."""
-    first = jax.random.split(key, episodes)[0]
-
-    def run(k, pp):
-        return rollout(he, policy, k, steps, policy_params=pp, keep_states=True)
-
-    return jax.jit(run)(first, policy_params)
+def first_episode(traj: Trajectory) -> Trajectory:
+    """Episode 0 of a Trajectory (E, T): leaves (T,), states included."""
+    return jax.tree_util.tree_map(lambda a: a[0], traj)
 
 
-__all__ = ["density_sim", "replay_first", "scenario_env", "trace_densities", "trace_scenario"]
+__all__ = ["density_sim", "first_episode", "scenario_env", "trace_densities", "trace_scenario"]

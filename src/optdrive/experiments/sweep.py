@@ -1,9 +1,9 @@
 """`reproduce`: run a sweep's units on an executor, skipping finished ones, then report.
 
 Training units of all setups start at once (as many at a time as the executor has
-workers); a setup's test unit starts when all its seed groups are trained; the IDM/MOBIL
-test and the tests of shipped policies need nothing. Every unit start and end is appended
-to units/log.jsonl.
+workers); a setup's test unit starts when all its seed groups are trained, the test of
+its shipped policy when that test is done; the IDM/MOBIL test needs nothing. Every unit
+start and end is appended to units/log.jsonl.
 """
 
 from __future__ import annotations
@@ -80,10 +80,13 @@ def run_units(
     pid, since = os.getpid(), time.time()
 
     def ready(u) -> bool:
-        if u.kind in ("train", "shipped") or u.setup == IDM:
+        if u.kind == "train" or u.setup == IDM:
             return True
+        # a shipped policy's test waits for its setup's own test: it then finds the test
+        # programs compiled (the shared compile cache) and fills the cores at the end
+        needs = "test" if u.kind == "shipped" else "train"
         return all(
-            results[v.name] is not None for v in units if v.kind == "train" and v.setup == u.setup
+            results[v.name] is not None for v in units if v.kind == needs and v.setup == u.setup
         )
 
     ex = make_executor(executor, address, workers)

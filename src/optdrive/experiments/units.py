@@ -193,15 +193,16 @@ def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparam
     over = he_of(SimConfig(n_vehicles=c.n_vehicles, road=c.road, scenario="overtaking"), params)
     dens = he_of(drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params)
     n, steps = sw.test_episodes, sw.overtaking_steps
+    # the overtaking trace keeps its states: the GIF shows its first episode, the plotted one
+    overtaking = drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams, True)
     traces = {
-        "overtaking": drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams),
+        "overtaking": overtaking,
         "density": drive.trace_densities(
             dens, policy_of(dens), sw.test_densities, sw.test_steps, n, k_dens, pparams
         ),
     }
     _save_traces(out / TEST_DIR / f"{name}.npz", traces)
-    # the GIF replays the plotted episode (the first) with its whole state
-    first = drive.replay_first(over, policy_of(over), steps, n, k_over, pparams)
+    first = drive.first_episode(overtaking)
     gif = out / GIF_DIR / f"{name}.gif"
     gif.parent.mkdir(parents=True, exist_ok=True)
     render_rollout(over.env, first, gif, every=sw.gif_every, params=params)
@@ -228,11 +229,10 @@ def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
         run.seed_params(local),
     )
     # the selected policy against its own random master, on the training traffic
-    one = run.only(local)
-    scores = {}
-    for policy in ("greedy", "random"):
-        m = one.evaluate(episodes=sw.test_episodes, policy=policy, seed=sw.test_seed)
-        scores[policy] = float(np.mean(m["reward_mean"]))
+    # (one program for both: a compilation of the env and options fewer)
+    both = ("greedy", "random")
+    m = run.only(local).evaluate(episodes=sw.test_episodes, policy=both, seed=sw.test_seed)
+    scores = {p: float(np.mean(m["reward_mean"][:, i])) for i, p in enumerate(both)}
     return {
         "selected": sel,
         **files,

@@ -3,6 +3,7 @@
 from optdrive.rollout.core import Trajectory, rollout, rollouts
 from optdrive.rollout.policy import (
     FIXED,
+    ChoicePolicy,
     IDMPolicy,
     Policy,
     RandomPolicy,
@@ -12,6 +13,7 @@ from optdrive.rollout.policy import (
 )
 
 __all__ = [
+    "ChoicePolicy",
     "FIXED",
     "IDMPolicy",
     "Policy",

@@ -73,6 +73,30 @@ class SweepPolicy:
         return jnp.stack([x_v, jnp.where(go_right, -1.0, 1.0)])
 
 
+@dataclass(frozen=True)
+class ChoicePolicy:
+    """One of `policies` (all of one mode), picked per episode by a traced index: its
+    params are (index (), the policies' shared params). Vmapped over the index, several
+    drivers run in one compiled program, which compiles about as fast as one driver's
+    (the env and the options dominate the program)."""
+
+    policies: tuple
+
+    def __post_init__(self):
+        modes = {p.mode for p in self.policies}
+        if len(modes) != 1:
+            raise ValueError(f"policies: must all drive one mode, got {sorted(modes)}")
+
+    @property
+    def mode(self) -> str:
+        return self.policies[0].mode
+
+    def act(self, key, state, obs, params, env_params):
+        index, shared = params
+        branches = [lambda p=p: p.act(key, state, obs, shared, env_params) for p in self.policies]
+        return jax.lax.switch(index, branches)
+
+
 @dataclass(frozen=True, eq=False)
 class IDMPolicy:
     """The IDM/MOBIL reference ego (continuous mode): the traffic's own logic at the speed

@@ -158,10 +158,11 @@ class Run:
         density: float | None = None,
         episodes: int = 10,
         steps: int | None = None,
-        policy: str = "greedy",
+        policy: str | tuple[str, ...] = "greedy",
         seed: int = 0,
     ) -> dict:
-        """Metrics (S, E) of E episodes per loaded seed (the same episodes for all)."""
+        """Metrics (S, E) of E episodes per loaded seed (the same episodes for all); with
+        a tuple of policies (S, P, E), all of them in one compiled program."""
         he = self.env(scenario, density)
         ev = make_evaluator(he, self.learner, steps or self.config.eval_len, episodes)
         params = he.default_params
