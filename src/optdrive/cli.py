@@ -1,4 +1,5 @@
-"""Command line: `optdrive reproduce | train | evaluate | render | bench {sim,safety,train}`.
+"""Command line: `optdrive reproduce | train | evaluate | render | bench ...` (sim, safety,
+train, checkpoint).
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -223,7 +224,7 @@ def evaluate(cmd: Evaluate) -> dict:
     return out
 
 
-BENCHES = ("sim", "safety", "train")
+BENCHES = ("sim", "safety", "train", "checkpoint")
 
 
 @dataclass
@@ -291,6 +292,7 @@ def reproduce(cmd: Reproduce) -> dict:
 
 
 def _bench(argv: list[str]) -> None:
+    from optdrive.bench.checkpoint import CheckpointBench, run_checkpoint_bench
     from optdrive.bench.safety import SafetyBench, run_safety_bench
     from optdrive.bench.sim import SimBench, run_sim_bench
     from optdrive.bench.train import TrainBench, run_train_bench
@@ -299,6 +301,7 @@ def _bench(argv: list[str]) -> None:
         "sim": (SimBench, run_sim_bench),
         "safety": (SafetyBench, run_safety_bench),
         "train": (TrainBench, run_train_bench),
+        "checkpoint": (CheckpointBench, run_checkpoint_bench),
     }
     if not argv or argv[0] not in benches:
         print(f"usage: optdrive bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)

@@ -312,6 +312,7 @@ def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
     got = archive_sweep(src, arc)
     assert got["left_out"] == [] and len(got["units"]) == len(tiny().units())
     assert list(arc.rglob("checkpoint.npz")) == [] and list(arc.rglob("tb")) == []
+    assert list(arc.rglob("replay")) == []
     assert (src / "train" / "options-g0" / "checkpoint.npz").exists()  # the source is kept
     sel = data["training"]["options"]["selected"]["episode"]
     params = sorted(p.name for p in (arc / "train" / "options-g0" / "params").iterdir())

@@ -6,7 +6,7 @@ A paper-budget training unit checkpoints ten 1e6-transition replay buffers (seve
 nothing after its training needs them. The archive holds what the tests and the report
 read: sweep.json, units/ (every finished unit's result and the log), tests/, gifs/, the
 report files and figures, and each finished training unit's run directory without
-checkpoint.npz and tb/, its params/ cut to the evaluation the paper's selection picks once
+checkpoint.npz, replay/ and tb/, its params/ cut to the evaluation the paper's selection picks once
 every seed group of the setup is trained (final.npz stays). Unfinished training units are
 left out: without their checkpoint they could not resume.
 
@@ -32,7 +32,7 @@ from optdrive.experiments.units import (
 )
 
 TOP_FILES = ("sweep.json", "report.md", "report.html", "results.json")
-LEFT_OUT = ("checkpoint.npz", "tb")  # in a run directory
+LEFT_OUT = ("checkpoint.npz", "replay", "tb")  # in a run directory
 
 
 def archive_sweep(out: Path, dest: Path) -> dict:

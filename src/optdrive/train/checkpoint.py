@@ -17,7 +17,7 @@ import numpy as np
 
 from optdrive.runtime.files import atomic_write_text, write_synced
 
-__all__ = ["CheckpointError", "atomic_write_text", "load", "save"]
+__all__ = ["CheckpointError", "atomic_write_text", "load", "read_meta", "save"]
 
 
 class CheckpointError(ValueError):
@@ -34,6 +34,21 @@ def save(path: Path, tree, meta: dict | None = None) -> None:
     arrays = {k: np.asarray(v) for k, v in _keyed_leaves(tree).items()}
     arrays["__meta__"] = np.frombuffer(json.dumps(meta or {}).encode(), np.uint8)
     write_synced(Path(path), lambda f: np.savez(f, **arrays))
+
+
+def read_meta(path: Path) -> dict:
+    """The meta dict of the checkpoint at `path` (reads no other array). Raises
+    CheckpointError if the file is not a readable checkpoint."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "__meta__" not in z.files:
+                raise CheckpointError(f"{path}: not a checkpoint (no meta)")
+            return json.loads(bytes(z["__meta__"]).decode())
+    except CheckpointError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
 
 
 def load(path: Path, template):

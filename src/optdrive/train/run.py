@@ -4,8 +4,10 @@
   episodes.csv          one row per episode and seed (training return, losses, ...)
   eval.csv              one row per evaluation and seed (E greedy episodes each)
   tb/                   TensorBoard scalars of both
-  checkpoint.npz        the whole training state (replay buffers, optimisers, keys) of the
-                        last checkpoint, replaced atomically: `--resume` continues from it
+  checkpoint.npz        the training state (optimisers, keys, ring pointers) of the last
+                        checkpoint, replaced atomically: `--resume` continues from it
+  replay/               the replay rows of that checkpoint, as segments of the rows added
+                        between checkpoints (train/incremental.py)
   params/ep0000.npz     learner parameters of every seed at each evaluation (for selection)
   final.npz             learner parameters of every seed after the last episode
   summary.json          written at the end: wall-clock (also by phase: first episode with
@@ -23,8 +25,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from optdrive.train import checkpoint
+from optdrive.train import checkpoint, incremental
 from optdrive.train.config import TrainConfig
+from optdrive.train.incremental import Checkpointer
 from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, TensorBoard, truncate_csv
 from optdrive.train.loop import Trainer, TrainState, make_train
 
@@ -68,8 +71,13 @@ def _per_seed_rows(head: dict, values: dict, seeds: int) -> list[dict]:
 class Run:
     """Callbacks of `Trainer.__call__` that log, evaluate-save and checkpoint to `out`."""
 
-    def __init__(self, trainer: Trainer, out: Path, start_episode: int, wall0: float, progress):
+    def __init__(
+        self, trainer: Trainer, out: Path, start_episode: int, wall0: float, progress,
+        checkpoint_meta: dict | None = None,
+    ):  # fmt: skip
         self.trainer, self.out, self.c = trainer, Path(out), trainer.config
+        # resumed: the next checkpoint appends to the replay segments of the one loaded
+        self.checkpointer = Checkpointer(self.out, self.c.buffer_size, checkpoint_meta)
         (self.out / "params").mkdir(parents=True, exist_ok=True)
         self.episodes = CsvLog(self.out / "episodes.csv", EPISODE_FIELDS)
         self.evals = CsvLog(self.out / "eval.csv", EVAL_FIELDS)
@@ -130,7 +138,7 @@ class Run:
 
     def save_checkpoint(self, ts: TrainState) -> None:
         meta = {"episode": int(ts.episode), "wall_s": self.wall, "config": self.c.to_dict()}
-        checkpoint.save(self.out / "checkpoint.npz", ts, meta)
+        self.checkpointer.save(ts, meta)
 
     def close(self):
         self.episodes.close()
@@ -154,15 +162,13 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
         raise ValueError(f"{out}: nothing to resume (no config.json)")
     trainer = make_train(config)
     key = jax.random.PRNGKey(config.seed)
-    state, start, wall0 = None, 0, 0.0
+    state, start, wall0, meta = None, 0, 0.0, None
     if resume:
         diff = config_diff(load_run_config(out).protocol_dict(), config.protocol_dict())
         if diff:
             raise ValueError(f"{out}: config differs from the run's in " + "; ".join(diff))
-        ckpt = out / "checkpoint.npz"
-        if ckpt.exists():
-            template = trainer.state_shape(key)
-            state, meta = checkpoint.load(ckpt, template)
+        if (out / incremental.CHECKPOINT).exists():
+            state, meta = incremental.load(out, trainer.state_shape(key))
             start, wall0 = int(state.episode), float(meta.get("wall_s", 0.0))
             if start > config.episodes:
                 raise ValueError(
@@ -174,7 +180,7 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
         truncate_csv(out / "eval.csv", EVAL_FIELDS, start - 1)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint.atomic_write_text(out / "config.json", config.to_json())
-    run = Run(trainer, out, start, wall0, progress)
+    run = Run(trainer, out, start, wall0, progress, meta)
     t0 = time.perf_counter()
     try:
         ts, _ = trainer(key, state, callback=run)
