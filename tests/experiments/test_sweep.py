@@ -325,3 +325,5 @@ def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
     assert (arc / "units" / "log.jsonl").read_text() == log  # no unit started
     for part in ("training", "tests", "claims"):
         assert again[part] == data[part], part
+    # a redrawn report keeps the wall-clock of the invocation that ran the units
+    assert again["invocation_wall_s"] == data["invocation_wall_s"] > 1.0

@@ -75,6 +75,44 @@ def test_a_stalled_lane_change_is_one_manoeuvre_with_the_stall_in_its_time():
     assert int(np.sum(steps["started"])) == 1 and int(np.sum(steps["completed"])) == 1
 
 
+def test_a_wait_a_few_cm_off_the_centre_before_a_change_is_not_part_of_it():
+    """The ego drifts 8 cm off its centre (outside CENTRED, inside the band) and holds
+    there for 10 s before it starts a 5 s change: the change takes ~5 s, not 15 s."""
+    drift = move(0.5, post=0.0, width=0.08)
+    hold = np.full(100, drift[-1])
+    change = move(5.0, pre=0.0, start=drift[-1], width=LW - 0.08)
+    (lc,) = M.lane_change_events(traj(np.concatenate([drift, hold, change])), ROAD, DT)
+    assert 4.0 <= lc["time"] <= 5.1
+
+
+def test_a_change_that_stalls_near_its_new_centre_counts_to_the_end():
+    """Held still 10 cm short of the new centre for 3 s (inside the new lane's band, not
+    centred): the hold is part of the change, which completes when centred."""
+    a = move(4.0, post=0.0, width=LW - 0.1)
+    hold = np.full(30, a[-1])
+    b = move(1.0, pre=0.0, start=a[-1], width=0.1)
+    (lc,) = M.lane_change_events(traj(np.concatenate([a, hold, b])), ROAD, DT)
+    assert 7.0 <= lc["time"] <= 8.1
+
+
+def test_a_change_with_an_unsafe_lateral_termination_on_the_way_is_marked_cut():
+    a = move(2.5, post=0.0, width=0.5 * LW)
+    d = np.concatenate(
+        [
+            a,
+            np.full(30, a[-1]),
+            move(2.5, pre=0.0, start=a[-1], width=0.5 * LW),
+            move(5.0, start=1.5 * LW),
+        ]
+    )
+    reasons = np.zeros(d.shape + (2,), int)
+    reasons[len(a), 1] = M.UNSAFE  # the first change's option is broken off half way
+    reasons[len(a) + 5, 0] = M.UNSAFE  # a longitudinal one does not cut a lane change
+    events = M.lane_change_events(traj(d, reasons=reasons), ROAD, DT)
+    assert [e["cut"] for e in events] == [True, False]
+    assert M.lane_change_stats(traj(d, reasons=reasons), ROAD, DT)["cut"] == [True, False]
+
+
 def test_an_abandoned_lane_change_starts_but_does_not_complete():
     out = move(2.0, post=0.0, width=1.0)
     back = move(2.0, pre=0.0, post=2.0, start=out[-1], width=-1.0)

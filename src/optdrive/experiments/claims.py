@@ -140,10 +140,14 @@ def lane_changes(data):
             continue
         t, o = lc["time"], lc["overshoot"]
         stds[s] = t["std"]
-        parts.append(
-            f"{s}: {lc['count']} changes, {t['mean']:.2f} +- {t['std']:.2f} s, "
-            f"overshoot <= {o['max']:.2f} m"
-        )
+        part = f"{s}: {lc['count']} changes, {t['mean']:.2f} +- {t['std']:.2f} s"
+        if lc.get("cut"):  # why the spread: changes the safety layer broke off on the way
+            u = lc["time_uncut"]
+            part += (
+                f" ({lc['cut']} cut by an unsafe termination; the other "
+                f"{lc['count'] - lc['cut']}: {u['mean']:.2f} +- {u['std']:.2f} s)"
+            )
+        parts.append(part + f", overshoot <= {o['max']:.2f} m")
         if s in OPTION_SETUPS:
             ok &= 4.0 <= t["mean"] <= 6.0 and t["std"] <= 0.5 and o["max"] <= 0.1
     text = "; ".join(parts) or "no lane changes"

@@ -114,6 +114,7 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     lc_o = M.lane_change_stats(over, road, dt)
     times = [t for x in (*per_density, lc_o) for t in x["times"]]
     shoots = [o for x in (*per_density, lc_o) for o in x["overshoots"]]
+    cut = [c for x in (*per_density, lc_o) for c in x["cut"]]
     alive = over.alive[0].astype(bool)
     over_m = M.episode_metrics(over, road, dt, dmax)
     return {
@@ -122,6 +123,8 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
             "count": len(times),
             "time": M.summary(times),
             "overshoot": M.summary(shoots),
+            "cut": int(sum(cut)),
+            "time_uncut": M.summary([t for t, c in zip(times, cut, strict=True) if not c]),
         },
         "option_activity": M.option_activity(dens),
         "speed_change_share": M.speed_change_during_lane_change(dens),
@@ -314,6 +317,10 @@ def _test_rows(te: dict) -> list:
                 p,
                 lc["count"],
                 f"{_fmt(lc['time']['mean'])} / {_fmt(lc['time']['std'])}",
+                lc.get("cut", 0),
+                f"{_fmt(lc['time_uncut']['mean'])} / {_fmt(lc['time_uncut']['std'])}"
+                if "time_uncut" in lc
+                else "-",
                 _fmt(lc["overshoot"]["max"]),
                 _fmt(x["speed_change_share"]),
                 x["test_collisions"],
@@ -336,6 +343,8 @@ TEST_HEAD = [
     "policy",
     "lane changes",
     "lane-change time (s): mean / std",
+    "cut by an unsafe termination",
+    "the others (s): mean / std",
     "largest overshoot (m)",
     "speed change during lane changes",
     "test collisions",

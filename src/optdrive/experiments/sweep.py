@@ -138,12 +138,21 @@ def reproduce(
     allow_code_change: bool = False,
 ) -> dict:  # fmt: skip
     """Run the sweep (resuming a partial one in `out`) and write its report; returns
-    the report's results dict (also out/results.json)."""
+    the report's results dict (also out/results.json). A sweep with no unit left to run
+    only redraws its report (after a change to the report or the metrics), which keeps
+    the invocation wall-clock of the results.json there: that of the invocation that ran
+    units."""
     from optdrive.experiments.report import write_report
 
+    out = Path(out)
+    redraw = (out / "sweep.json").exists() and all(
+        finished(out, u) is not None for u in sweep.units()
+    )
     t0 = time.perf_counter()
     results = run_units(
         sweep, out, executor, address, workers, echo, compile_cache, progress, allow_code_change
     )
     wall = time.perf_counter() - t0
+    if redraw and (out / "results.json").exists():
+        wall = json.loads((out / "results.json").read_text()).get("invocation_wall_s", wall)
     return write_report(Path(out), sweep, results, invocation_wall_s=wall, executor=executor)

@@ -13,10 +13,11 @@ Lane changes, one definition everywhere (`lane_change_steps`): a lane change sta
 the ego leaves the band |d - c| < BAND around the centre c of its lane and completes when
 it is centred (|d - c'| < CENTRED, the options' tolerance eps_d) in another lane; coming
 back centred to the same lane abandons it. Its time runs from the last step the ego was
-centred in the old lane to the first step it is centred in the new one, however long it
-stalls on the way. Its overshoot is how far the ego goes past the new centre from the
-start until OVERSHOOT_WINDOW after the arrival, the start of the next change, or the ego
-having stayed centred for SETTLED, whichever comes first.
+centred in the old lane, or held still inside its band (moving less than REST per step),
+to the first step it is centred in the new one, however long it stalls on the way. Its
+overshoot is how far the ego goes past the new centre from the start until
+OVERSHOOT_WINDOW after the arrival, the start of the next change, or the ego having
+stayed centred for SETTLED, whichever comes first.
 
 Option activity (NumPy): the share of counted steps each option is active (in either
 slot); the speed-change share: among steps with a lane-change option active, those with a
@@ -29,12 +30,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.options.core import LL, LR, OPTION_NAMES, VD, VI
+from optdrive.options.core import LL, LR, OPTION_NAMES, REASON_NAMES, VD, VI
 
+UNSAFE = REASON_NAMES.index("unsafe")
 BAND = 0.25
 """Leaving this distance (m) from the lane centre starts a lane change."""
 CENTRED = 0.05
 """Within this distance (m) of a lane centre the ego is centred (start and end times)."""
+REST = 1e-4
+"""Moving less than this (m) in a step, inside the band, the ego is not changing lanes
+(the options' lane change moves 3e-4 m in its first step, then more)."""
 OVERSHOOT_WINDOW = 3.0
 """Seconds after a lane change's arrival in which its overshoot is measured."""
 SETTLED = 1.0
@@ -76,13 +81,19 @@ def lane_change_steps(d, alive, first, road, dt: float) -> dict:
     lane = road.lane_of(d)
     off = jnp.abs(d - road.lane_center(lane))
     centred = alive & (off < CENTRED)
-    anchor = centred | first  # where the tracker knows the ego's lane
+    out = alive & (off >= BAND)
+    # held still inside the band it has not left since it was last centred: not changing
+    # lanes yet (an ego waiting a few cm off its centre does not count the wait as part of
+    # the change; a change that stalls near its new centre still counts to the end)
+    last_centred = jax.lax.cummax(jnp.where(centred | first, t, -1), axis=d.ndim - 1)
+    last_out = jax.lax.cummax(jnp.where(out, t, -1), axis=d.ndim - 1)
+    still = ~out & (last_out < last_centred) & (jnp.abs(d - _shift(d, jnp.nan)) < REST)
+    anchor = centred | first | (alive & still)  # where the tracker knows the ego's lane
     last_anchor = jax.lax.cummax(jnp.where(anchor, t, -1), axis=d.ndim - 1)
     prev_anchor = _shift(last_anchor, -1)
     origin = jnp.take_along_axis(lane, jnp.maximum(prev_anchor, 0), axis=-1)
     completed = centred & ~first & (prev_anchor >= 0) & (lane != origin)
-    out = alive & (off >= BAND)
-    prev_out = _shift(jax.lax.cummax(jnp.where(out, t, -1), axis=d.ndim - 1), -1)
+    prev_out = _shift(last_out, -1)
     return {
         "started": out & (prev_out < last_anchor),
         "completed": completed,
@@ -126,11 +137,14 @@ def episode_metrics(tr, road, dt: float, d_max: float) -> dict:
 
 def lane_change_events(tr, road, dt: float) -> list[dict]:
     """Every completed lane change of a Trajectory (leaves (..., T)), in NumPy: dicts of
-    time (s), overshoot (m) and direction (+1 left, -1 right)."""
+    time (s), overshoot (m), direction (+1 left, -1 right) and cut (a lateral option
+    terminated as unsafe on the way: the safety layer broke the change off, and the ego
+    held its offset until a change could go on)."""
     d = np.asarray(tr.d, np.float64)
     d = d.reshape(-1, d.shape[-1])
     alive = np.reshape(np.asarray(tr.alive, bool), d.shape)
     first = np.reshape(tr.first, d.shape)
+    unsafe = np.reshape(np.asarray(tr.reasons)[..., 1] == UNSAFE, d.shape)
     lc = jax.tree_util.tree_map(np.asarray, lane_change_steps(d, alive, first, road, dt))
     window = int(round(OVERSHOOT_WINDOW / dt))
     dwell = max(int(round(SETTLED / dt)), 1)
@@ -159,18 +173,21 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
                     "time": float(lc["time"][i, k]),
                     "overshoot": float(max(past.max(), 0.0)),
                     "direction": direction,
+                    "cut": bool(unsafe[i, starts[j] : k + 1].any()),
                 }
             )
     return events
 
 
 def lane_change_stats(tr, road, dt: float) -> dict:
-    """Completed lane changes of a Trajectory: count and lists of times and overshoots."""
+    """Completed lane changes of a Trajectory: count and lists of times, overshoots and
+    whether each was cut by an unsafe termination."""
     events = lane_change_events(tr, road, dt)
     return {
         "count": len(events),
         "times": [e["time"] for e in events],
         "overshoots": [e["overshoot"] for e in events],
+        "cut": [e["cut"] for e in events],
     }
 
 
