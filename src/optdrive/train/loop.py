@@ -39,6 +39,7 @@ from optdrive.sim.config import EnvParams
 from optdrive.sim.env import Env, select_tree
 from optdrive.train.config import TrainConfig
 from optdrive.train.evaluate import make_evaluator
+from optdrive.train.progress import TrainProgress
 
 
 @struct.dataclass
@@ -289,28 +290,50 @@ class Trainer:
         key,
         state: TrainState | None = None,
         callback: Callable[[str, TrainState, dict, Any], None] | None = None,
+        progress: bool | None = None,
     ):
         """Train from `state` (or a fresh one) to `config.episodes` episodes.
 
         callback(kind, state, metrics, extra) is called with kind 'episode' after each
         episode and 'eval' after each evaluation (extra: the evaluation index = episodes
         done); metrics["wall_s"] is the wall-clock of that episode or evaluation.
+        progress: a progress bar on stderr ("compiling…", then episodes, return,
+        seed-steps/s, last evaluation); by default shown only when no callback is given
+        (a callback such as `train.run.Run` draws its own).
         Returns (final state, list of per-episode metrics as NumPy dicts).
         """
+        if progress is None:
+            progress = callback is None
         ts = self.init(key) if state is None else state
+        bar = TrainProgress(self.config, int(ts.episode)) if progress else None
+        wall = 0.0  # this call's training time (episodes and evaluations), s
         history = []
-        if int(ts.episode) == 0 or self.eval_due(int(ts.episode)):
-            self._eval_and_report(ts, key, callback)  # (re)done on resume: deterministic
-        while int(ts.episode) < self.config.episodes:
-            t0 = time.perf_counter()
-            ts, metrics = self.episode(ts)
-            metrics = jax.tree_util.tree_map(np.asarray, metrics)
-            metrics["wall_s"] = time.perf_counter() - t0
-            history.append(metrics)
+
+        def report(kind, ts, m, n):
+            nonlocal wall
+            wall += float(m["wall_s"])
+            if bar is not None and kind == "episode":
+                bar.episode(m, n, wall)
+            elif bar is not None:
+                bar.evaluation(float(np.mean(m["reward_mean"])))
             if callback is not None:
-                callback("episode", ts, metrics, int(ts.episode))
-            if self.eval_due(int(ts.episode)):
-                self._eval_and_report(ts, key, callback)
+                callback(kind, ts, m, n)
+
+        try:
+            if int(ts.episode) == 0 or self.eval_due(int(ts.episode)):
+                self._eval_and_report(ts, key, report)  # (re)done on resume: deterministic
+            while int(ts.episode) < self.config.episodes:
+                t0 = time.perf_counter()
+                ts, metrics = self.episode(ts)
+                metrics = jax.tree_util.tree_map(np.asarray, metrics)
+                metrics["wall_s"] = time.perf_counter() - t0
+                history.append(metrics)
+                report("episode", ts, metrics, int(ts.episode))
+                if self.eval_due(int(ts.episode)):
+                    self._eval_and_report(ts, key, report)
+        finally:
+            if bar is not None:
+                bar.close()
         return ts, history
 
     def _eval_and_report(self, ts, key, callback):
@@ -319,8 +342,7 @@ class Trainer:
         m = self.evaluate(ts.seeds.learner, self.eval_key(key, n))
         m = jax.tree_util.tree_map(np.asarray, m)
         m["wall_s"] = np.asarray(time.perf_counter() - t0)  # compilation included (first)
-        if callback is not None:
-            callback("eval", ts, m, n)
+        callback("eval", ts, m, n)
         return m
 
 

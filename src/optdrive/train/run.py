@@ -30,6 +30,7 @@ from optdrive.train.config import TrainConfig
 from optdrive.train.incremental import Checkpointer
 from optdrive.train.logs import EPISODE_FIELDS, EVAL_FIELDS, CsvLog, TensorBoard, truncate_csv
 from optdrive.train.loop import Trainer, TrainState, make_train
+from optdrive.train.progress import TrainProgress
 
 
 def config_diff(a: dict, b: dict, prefix="", label="run") -> list[str]:
@@ -88,15 +89,7 @@ class Run:
         self.phases |= {"checkpoints": 0.0, "eval_params": 0.0}
         self.first = True
         self.last_eval = None
-        self.bar = None
-        if progress:
-            from tqdm import tqdm
-
-            self.bar = tqdm(
-                total=self.c.episodes, initial=start_episode, unit="ep", desc=self.c.setup
-            )
-            # the first episode and evaluation compile first (20-40 s): say so, not 0 %
-            self.bar.set_postfix_str("compiling…")
+        self.bar = TrainProgress(self.c, start_episode) if progress else None
 
     def __call__(self, kind, ts, m, n):
         c = self.c
@@ -110,12 +103,7 @@ class Run:
             self.episodes.write(_per_seed_rows(head, m, c.seeds))
             self.tb.scalars("train", m, env_steps)
             if self.bar is not None:
-                self.bar.update(1)
-                steps_s = c.seeds * env_steps / self.wall if self.wall > 0 else 0.0
-                text = f"ret {np.mean(m['return']):.1f}, {steps_s:,.0f} seed-steps/s"
-                if self.last_eval is not None:
-                    text += f", eval {self.last_eval['reward_mean']:.3f}"
-                self.bar.set_postfix_str(text)
+                self.bar.episode(m, n, self.wall)
             if n % c.checkpoint_every == 0 or n == c.episodes:
                 t0 = time.perf_counter()
                 self.save_checkpoint(ts)
@@ -135,6 +123,8 @@ class Run:
             )
             self.phases["eval_params"] += time.perf_counter() - t0
             self.last_eval = {k: float(np.mean(v)) for k, v in agg.items()}
+            if self.bar is not None:
+                self.bar.evaluation(self.last_eval["reward_mean"])
 
     def save_checkpoint(self, ts: TrainState) -> None:
         meta = {"episode": int(ts.episode), "wall_s": self.wall, "config": self.c.to_dict()}
