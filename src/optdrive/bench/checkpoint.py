@@ -76,7 +76,8 @@ def _bench(cmd: CheckpointBench, folder: Path) -> dict:
     # compiles the gather of `interval` rows, the third is what every later one costs
     saves = ("first", "second", "steady")
     for i, step in enumerate(saves):
-        state = ts.replace(env_steps=ts.env_steps * 0 + late - (2 - i) * cmd.interval)
+        steps = jax.numpy.asarray(late - (2 - i) * cmd.interval, ts.env_steps.dtype)
+        state = ts.replace(env_steps=steps)
         t0 = time.perf_counter()
         ck.save(state, {"episode": 0})
         out[f"incremental_{step}_save_s"] = time.perf_counter() - t0

@@ -173,7 +173,7 @@ def _paper() -> Sweep:
 
 
 def _tiny() -> Sweep:
-    """A smoke test of the whole pipeline (about 4 minutes on 2 cores, nearly all of it
+    """A smoke test of the whole pipeline (about 6 minutes on 2 cores, nearly all of it
     compilation; it learns nothing): the quick budget's traffic, tiny sizes and the
     paper's agent with small batches."""
     train = _quick().train.replace(

@@ -8,6 +8,7 @@ dtype; any mismatch is a ValueError naming the file and the leaf.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import zipfile
 from pathlib import Path
@@ -36,19 +37,26 @@ def save(path: Path, tree, meta: dict | None = None) -> None:
     write_synced(Path(path), lambda f: np.savez(f, **arrays))
 
 
-def read_meta(path: Path) -> dict:
-    """The meta dict of the checkpoint at `path` (reads no other array). Raises
-    CheckpointError if the file is not a readable checkpoint."""
-    path = Path(path)
+@contextlib.contextmanager
+def _open(path: Path):
+    """The checkpoint at `path` as an open NpzFile with its meta dict: (z, meta). Any
+    error reading it (in the with-block too) becomes a CheckpointError naming the file."""
     try:
         with np.load(path, allow_pickle=False) as z:
             if "__meta__" not in z.files:
                 raise CheckpointError(f"{path}: not a checkpoint (no meta)")
-            return json.loads(bytes(z["__meta__"]).decode())
+            yield z, json.loads(bytes(z["__meta__"]).decode())
     except CheckpointError:
         raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:  # JSONDecodeError too
         raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
+
+
+def read_meta(path: Path) -> dict:
+    """The meta dict of the checkpoint at `path` (reads no other array). Raises
+    CheckpointError if the file is not a readable checkpoint."""
+    with _open(Path(path)) as (_, meta):
+        return meta
 
 
 def load(path: Path, template):
@@ -57,27 +65,20 @@ def load(path: Path, template):
     does not match the template."""
     path = Path(path)
     expected = _keyed_leaves(template)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            names = set(z.files)
-            missing = [k for k in expected if k not in names]
-            if missing or "__meta__" not in names:
+    with _open(path) as (z, meta):
+        missing = [k for k in expected if k not in z.files]
+        if missing:
+            raise CheckpointError(
+                f"{path}: not a checkpoint of this configuration (missing {missing[:3]})"
+            )
+        leaves = []
+        for k, t in expected.items():
+            a = z[k]  # reading the member checks its CRC
+            if a.shape != tuple(t.shape) or a.dtype != np.dtype(t.dtype):
                 raise CheckpointError(
-                    f"{path}: not a checkpoint of this configuration (missing {missing[:3]})"
+                    f"{path}: leaf {k} is {a.dtype}{list(a.shape)}, expected "
+                    f"{np.dtype(t.dtype)}{list(t.shape)} (a different configuration?)"
                 )
-            meta = json.loads(bytes(z["__meta__"]).decode())
-            leaves = []
-            for k, t in expected.items():
-                a = z[k]  # reading the member checks its CRC
-                if a.shape != tuple(t.shape) or a.dtype != np.dtype(t.dtype):
-                    raise CheckpointError(
-                        f"{path}: leaf {k} is {a.dtype}{list(a.shape)}, expected "
-                        f"{np.dtype(t.dtype)}{list(t.shape)} (a different configuration?)"
-                    )
-                leaves.append(a)
-    except CheckpointError:
-        raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:  # JSONDecodeError too
-        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
+            leaves.append(a)
     treedef = jax.tree_util.tree_structure(template)
     return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in leaves]), meta
