@@ -190,3 +190,14 @@ def test_convergence_step_does_not_depend_on_the_evaluation_interval():
         steps = np.arange(0, 4e5 + 1, every)
         curve = np.minimum(steps / 2e5, 1.0) + 0.01 * np.sin(steps)
         assert 1.5e5 <= C.convergence_step(steps, [curve, curve]) <= 2e5
+
+
+def test_a_pair_lost_to_idm_says_by_which_reward_term():
+    d = copy.deepcopy(data())
+    opt, idm = d["tests"]["options"]["density"], d["tests"]["idm"]["density"]
+    opt["reward_mean"]["mean"][1] = 0.69  # IDM/MOBIL: 0.7 at density 5
+    opt |= {"cost_speed": {"mean": [0.0, 0.20, 0.0, 0.0]}, "cost_right": {"mean": [0.0] * 4}}
+    idm |= {"cost_speed": {"mean": [0.0, 0.10, 0.0, 0.0]}, "cost_right": {"mean": [0, 0.09, 0, 0]}}
+    row = next(r for r in C.claims(d) if "beats IDM" in r["claim"])
+    assert row["verdict"] == C.FAILS
+    assert "options at 5: -0.010 (speed -0.100, right +0.090)" in row["measured"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.rollout import IDMPolicy, RandomPolicy, Trajectory, rollout, rollouts
+from optdrive.rollout import IDMPolicy, RandomPolicy, Trajectory, metrics, rollout, rollouts
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
@@ -82,3 +82,19 @@ def test_batched_rollouts_probe_and_a_policy_of_another_mode():
     assert (np.asarray(tr.probe) >= 1).all()  # an open lateral choice in every state
     with pytest.raises(ValueError, match="mode"):
         rollout(he, RandomPolicy("options"), jax.random.PRNGKey(0), 3)
+
+
+def test_reward_costs_recompose_the_reward_of_a_rollout():
+    """1 - the sum of the costs, recomputed from the traces (v, d, gap), is each episode's
+    reward_mean: the traces hold what the reward saw."""
+    he = HierarchicalEnv(ENV, "combined")
+    params = ENV.default_params
+    tr = jax.jit(lambda k: rollouts(he, RandomPolicy("combined"), k, 60, 3, params=params))(
+        jax.random.PRNGKey(4)
+    )
+    m = metrics.episode_metrics(tr, ENV.road, ENV.config.dt, ENV.config.d_max)
+    costs = metrics.reward_costs(tr, ENV.road, params)
+    assert set(costs) == set(metrics.COSTS)
+    total = sum(np.asarray(c, np.float64) for c in costs.values())
+    np.testing.assert_allclose(1.0 - total, np.asarray(m["reward_mean"]), atol=1e-6)
+    assert (np.asarray(costs["cost_speed"]) > 0).all()  # random masters miss the limit

@@ -223,3 +223,24 @@ def test_trajectory_round_trips_through_stored_traces_and_names_a_missing_one():
     del stored["violation"]
     with pytest.raises(ValueError, match="violation"):
         Trajectory.from_traces(stored)
+
+
+def test_reward_costs_by_hand_with_a_collision():
+    from optdrive.sim import EnvParams
+
+    params = EnvParams()  # weights 0.8 / 1.25 / 0.15 / 0.35, limit 30 m/s, headway 2 s
+    W = 0.8 + 1.25 + 0.15 + 0.35
+    tr = traj(
+        np.array([[0.5 * LW, 0.5 * LW + 0.9, 1.5 * LW, 0.5 * LW]]),
+        v=np.array([[30.0, 15.0, 30.0, 30.0]]),
+        gap=np.array([[30.0, 150.0, 150.0, 5.0]]),  # headway 1 s at step 0
+        collision=np.array([[False, False, False, True]]),
+    )
+    c = {k: float(v[0]) for k, v in M.reward_costs(tr, ROAD, params).items()}
+    assert c["cost_following"] == pytest.approx(0.8 * 0.5 / W / 4)  # the colliding step: none
+    assert c["cost_speed"] == pytest.approx(1.25 * 0.5 / W / 4)
+    assert c["cost_centre"] == pytest.approx(0.15 * (0.9 / (0.5 * LW)) / W / 4)
+    span = ROAD.width - LW
+    p_r = ((0.5 * LW + 0.9 - 0.5 * LW) / span, (1.5 * LW - 0.5 * LW) / span)
+    assert c["cost_right"] == pytest.approx(0.35 * sum(p_r) / W / 4)
+    assert c["cost_collision"] == pytest.approx(2.0 / 4)  # its reward is -1, not 1

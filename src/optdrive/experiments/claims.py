@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from optdrive.rollout.metrics import COSTS
+
 HOLDS, FAILS, NOT_MEASURED = "holds", "does not hold", "not measured"
 OPTION_SETUPS = ("options", "combined", "hybrid")
 CONVERGED_BY = 3e5
@@ -102,24 +104,49 @@ def convergence(data):
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
+LOSSES_SHOWN = 4  # the worst losing pairs the row details (a short run may lose many)
+
+
+def _cost_gap(mine: dict, idm: dict, i: int) -> str:
+    """Where a policy's reward at density index i goes against IDM/MOBIL's: the terms of
+    rollout.metrics.reward_costs that differ by 0.005 or more, largest first."""
+    diffs = []
+    for k in COSTS:
+        if k in mine and k in idm:
+            diffs.append((mine[k]["mean"][i] - idm[k]["mean"][i], k.removeprefix("cost_")))
+    big = sorted((x for x in diffs if abs(x[0]) >= 0.005), key=lambda x: -abs(x[0]))
+    return ", ".join(f"{name} {-x:+.3f}" for x, name in big) or "no term differs by 0.005"
+
+
 def beats_idm(data):
     claim = "Every learned policy beats IDM/MOBIL at every density"
     te = data["tests"]
-    idm = np.asarray(te["idm"]["density"]["reward_mean"]["mean"], np.float64)
-    dens = te["idm"]["density"]["densities"]
-    worst, wins, total = np.inf, 0, 0
+    idm_d = te["idm"]["density"]
+    idm = np.asarray(idm_d["reward_mean"]["mean"], np.float64)
+    dens = idm_d["densities"]
+    worst, wins, total, losses = np.inf, 0, 0, []
     for s in data["training"]:
-        r = np.asarray(te[s]["density"]["reward_mean"]["mean"], np.float64)
-        margin = r - idm
+        mine = te[s]["density"]
+        margin = np.asarray(mine["reward_mean"]["mean"], np.float64) - idm
         wins += int((margin > 0).sum())
         total += margin.size
         worst = min(worst, float(margin.min()))
+        losses += [
+            (margin[i], f"{s} at {dens[i]:g}: {margin[i]:+.3f} ({_cost_gap(mine, idm_d, i)})")
+            for i in np.flatnonzero(margin <= 0)
+        ]
     if total == 0:
         return _row(claim, "no learned policy", NOT_MEASURED)
     text = (
         f"{wins} of {total} (policy, density) pairs at densities {list(dens)}; "
         f"smallest margin {worst:+.3f}"
     )
+    if losses:  # what the worst losing pairs give up against IDM/MOBIL, by reward term
+        losses.sort(key=lambda x: x[0])
+        text += "; lost by reward term against IDM/MOBIL: "
+        text += "; ".join(t for _, t in losses[:LOSSES_SHOWN])
+        if len(losses) > LOSSES_SHOWN:
+            text += f"; {len(losses) - LOSSES_SHOWN} more pairs (tests.<policy>.density.cost_*)"
     return _row(claim, text, HOLDS if wins == total else FAILS, "higher mean reward in every pair")
 
 

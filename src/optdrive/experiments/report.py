@@ -99,9 +99,11 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     tr = load_traces(out / result["traces"])
     dens, over = tr["density"], tr["overtaking"]
     per = {k: np.asarray(v) for k, v in M.episode_metrics(dens, road, dt, dmax).items()}  # (D, E)
+    # the reward split by term: where one driver's score is lost against another's
+    per |= {k: np.asarray(v) for k, v in M.reward_costs(dens, road, sw.train.env_params()).items()}
     n_dens = len(sw.test_densities)
     density = {"densities": list(sw.test_densities)}
-    for k in M.EPISODE_METRICS:
+    for k in (*M.EPISODE_METRICS, *M.COSTS):
         density[k] = {
             s: [M.summary(per[k][i])[s] for i in range(n_dens)] for s in ("mean", "min", "max")
         }

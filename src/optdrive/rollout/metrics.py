@@ -19,6 +19,9 @@ overshoot is how far the ego goes past the new centre from the start until
 OVERSHOOT_WINDOW after the arrival, the start of the next change, or the ego having
 stayed centred for SETTLED, whichever comes first.
 
+Reward costs (`reward_costs`): the mean reward per step split by term, recomputed from the
+traces, so that two drivers' scores can be compared term by term.
+
 Option activity (NumPy): the share of counted steps each option is active (in either
 slot); the speed-change share: among steps with a lane-change option active, those with a
 velocity-change option active too (the combined setup's concurrent manoeuvres).
@@ -31,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from optdrive.options.core import LL, LR, OPTION_NAMES, REASON_NAMES, VD, VI
+from optdrive.sim.reward import PENALTIES, penalties, penalty_weights
 
 UNSAFE = REASON_NAMES.index("unsafe")
 BAND = 0.25
@@ -133,6 +137,30 @@ def episode_metrics(tr, road, dt: float, d_max: float) -> dict:
         "bound_violations": jnp.sum(tr.violation & w, -1, dtype=jnp.int32),
         "other_collisions": jnp.sum(jnp.where(w, tr.other_collisions, 0), -1, dtype=jnp.int32),
     }
+
+
+COSTS = ("cost_following", "cost_speed", "cost_centre", "cost_right", "cost_collision")
+"""What each term takes from the reward per step (`reward_costs`), in the order of
+sim.reward.PENALTIES, then collisions."""
+
+
+def reward_costs(tr, road, params) -> dict:
+    """The mean reward per step of each episode split by what lowers it, each (...,):
+    cost_following, cost_speed, cost_centre, cost_right (the mean of w_i p_i / sum(w) over
+    the counted steps without a collision) and cost_collision (2 per colliding step: its
+    reward is -1), so that reward_mean = 1 - the sum of the costs. The penalties are
+    recomputed from the traces (v, d, gap) by the reward's own function; params: the
+    EnvParams of the rollout (weights, speed limit, headway target)."""
+    w = jnp.asarray(tr.alive, bool)
+    n = jnp.maximum(jnp.sum(w, -1), 1).astype(jnp.float32)
+    hit = w & jnp.asarray(tr.collision, bool)
+    ok = (w & ~hit).astype(jnp.float32)
+    p = penalties(road, params, jnp.asarray(tr.v), jnp.asarray(tr.d), jnp.asarray(tr.gap))
+    share = penalty_weights(params)
+    terms = zip(COSTS[:4], PENALTIES, strict=True)
+    out = {c: jnp.sum(ok * share[k] * p[k], -1) / n for c, k in terms}
+    out["cost_collision"] = 2.0 * jnp.sum(hit, -1) / n
+    return out
 
 
 def lane_change_events(tr, road, dt: float) -> list[dict]:

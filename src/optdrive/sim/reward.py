@@ -27,10 +27,13 @@ def ego_headway_gap(road: Road, state: SimState, d_max: float):
     return jnp.min(jnp.where(lead, gap, d_max))
 
 
-def reward_components(road: Road, params, state: SimState, d_max: float) -> dict:
-    """Penalties p_f, p_v, p_c, p_r (each () in [0, 1]) of the ego in `state`."""
-    v, d = state.v[0], state.d[0]
-    headway = ego_headway_gap(road, state, d_max) / jnp.maximum(v, 1e-3)
+PENALTIES = ("p_f", "p_v", "p_c", "p_r")
+
+
+def penalties(road: Road, params, v, d, gap) -> dict:
+    """Penalties p_f, p_v, p_c, p_r (each shaped like v, in [0, 1]) of an ego at speed v
+    (m/s) and lateral offset d (m), `gap` (m) behind its leader (ego_headway_gap)."""
+    headway = gap / jnp.maximum(v, 1e-3)
     p_f = jnp.clip(1.0 - headway / params.headway_target, 0.0, 1.0)
     p_v = jnp.clip(jnp.abs(v - params.speed_limit) / params.speed_limit, 0.0, 1.0)
     c0 = road.lane_center(road.lane_of(d)) - d
@@ -38,6 +41,18 @@ def reward_components(road: Road, params, state: SimState, d_max: float) -> dict
     span = max(road.width - road.lane_width, 1e-6)
     p_r = jnp.clip((d - 0.5 * road.lane_width) / span, 0.0, 1.0) if road.n_lanes > 1 else 0.0 * d
     return {"p_f": p_f, "p_v": p_v, "p_c": p_c, "p_r": p_r}
+
+
+def penalty_weights(params) -> dict:
+    """Each penalty's share of the reward: w_i / (w_F + w_V + w_C + w_R), keyed p_*."""
+    w = (params.w_f, params.w_v, params.w_c, params.w_r)
+    return {k: wi / sum(w) for k, wi in zip(PENALTIES, w, strict=True)}
+
+
+def reward_components(road: Road, params, state: SimState, d_max: float) -> dict:
+    """Penalties p_f, p_v, p_c, p_r (each () in [0, 1]) of the ego in `state`."""
+    gap = ego_headway_gap(road, state, d_max)
+    return penalties(road, params, state.v[0], state.d[0], gap)
 
 
 def reward(params, comps: dict, collided):
