@@ -12,8 +12,8 @@ def test_budgets():
     t = paper.train
     assert (t.seeds, t.episodes, t.episode_steps, t.buffer_size) == (10, 300, 5000, 1_000_000)
     assert (t.agent.gamma, t.agent.tau, t.agent.lr_critic) == (0.99, 1e-3, 5e-4)
-    assert paper.test_episodes == 10 and max(paper.test_densities) > t.density_max
-    assert min(paper.test_densities) < t.density_min
+    assert paper.test_episodes == 10 and max(paper.test_densities) > t.env.density_max
+    assert min(paper.test_densities) < t.env.density_min
     assert set(BUDGETS) == {"tiny", "quick", "paper"}
     with pytest.raises(ValueError, match="budget='huge'"):
         budget_sweep("huge")

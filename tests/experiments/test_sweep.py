@@ -235,8 +235,8 @@ def test_the_selected_policy_ships_loads_and_drives_as_recorded(local_sweep, tmp
     env = gymnasium.make(
         "optdrive/Highway-v0",
         mode=cfg.setup,
-        road=cfg.road,
-        n_vehicles=cfg.n_vehicles,
+        road=cfg.sim.road,
+        n_vehicles=cfg.sim.n_vehicles,
         params=run.env_params(),
     )
     obs, info = env.reset(seed=0)

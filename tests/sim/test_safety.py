@@ -209,7 +209,7 @@ def _intrusion_case():
     from optdrive.sim.state import SimState
 
     cfg = budget_sweep("quick").train
-    params = EnvParams(density_min=cfg.density_min, density_max=cfg.density_max)
+    params = EnvParams(density_min=cfg.env.density_min, density_max=cfg.env.density_max)
     env = Env(cfg.sim_config(), params)
     with np.load(Path(__file__).parent / "data" / "intrusion_state.npz") as f:
         state = env.with_bounds(SimState(**{k: jnp.asarray(f[k]) for k in f.files}), params)

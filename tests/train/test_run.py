@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from optdrive.agents.config import AgentConfig
+from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.train import TrainConfig, checkpoint
 from optdrive.train.logs import read_csv
 from optdrive.train.policy import select_best
@@ -119,8 +120,10 @@ def test_checkpoint_of_another_shape_is_named(tmp_path):
         ({"setup": "bogus"}, "setup='bogus'"),
         ({"warmup_steps": 32, "agent": AgentConfig(batch_size=64)}, "agent.batch_size=64"),
         ({"seeds": 0}, "seeds=0"),
-        ({"density_min": 5.0, "density_max": 4.0}, "density_min=5.0"),
-        ({"road": "moon"}, "road='moon'"),
+        ({"env": EnvParams(density_min=5.0, density_max=4.0)}, "env.density_min=5.0"),
+        ({"sim": SimConfig(scenario="overtaking")}, "sim.scenario='overtaking'"),
+        ({"env": EnvParams(max_steps=7)}, "env.max_steps=7: set by episode_steps"),
+        ({"env": EnvParams(rule_slow_lo=-3.0)}, "env.rule_slow_lo=-3.0: traffic='varied' sets it"),
     ],
 )
 def test_bad_config_is_a_clear_error(kw, match):

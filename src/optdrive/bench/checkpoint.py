@@ -53,6 +53,7 @@ def _size(paths) -> int:
 def _bench(cmd: CheckpointBench, folder: Path) -> dict:
     import jax
 
+    from optdrive.sim.config import SimConfig
     from optdrive.train import TrainConfig, checkpoint, incremental, make_train
 
     cfg = TrainConfig(
@@ -61,7 +62,7 @@ def _bench(cmd: CheckpointBench, folder: Path) -> dict:
         episode_steps=cmd.interval,
         warmup_steps=cmd.interval,
         buffer_size=cmd.buffer_size,
-        n_vehicles=cmd.vehicles,
+        sim=SimConfig(n_vehicles=cmd.vehicles),
     )
     trainer = make_train(cfg)
     key = jax.random.PRNGKey(0)

@@ -115,6 +115,7 @@ def with_fill(ts, fill: float):
 def bench_setup(setup: str, cmd: TrainBench) -> dict:
     import jax
 
+    from optdrive.sim.config import SimConfig
     from optdrive.train import TrainConfig, make_train
 
     T = min(cmd.episode_steps, cmd.steps)
@@ -126,7 +127,7 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
         episode_steps=T,
         warmup_steps=T,
         buffer_size=cmd.buffer_size,
-        n_vehicles=cmd.vehicles,
+        sim=SimConfig(n_vehicles=cmd.vehicles),
     )
     trainer = make_train(cfg)
     ts = with_fill(trainer.init(jax.random.PRNGKey(0)), cmd.fill)

@@ -15,6 +15,7 @@ from typing import Literal
 
 from optdrive.agents.config import AgentConfig
 from optdrive.agents.registry import SETUPS
+from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.train.config import TrainConfig
 
 IDM = "idm"
@@ -140,9 +141,8 @@ def _quick() -> Sweep:
         eval_episodes=8,
         eval_steps=500,
         checkpoint_every=5,
-        n_vehicles=20,
-        density_min=2.0,
-        density_max=3.0,
+        sim=SimConfig(n_vehicles=20),
+        env=EnvParams(density_min=2.0, density_max=3.0),
         agent=QUICK_AGENT,
     )
     return Sweep(

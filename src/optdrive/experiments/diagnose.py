@@ -28,6 +28,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from dataclasses import dataclass
@@ -206,7 +207,7 @@ def lateral_q(run_dir: Path) -> dict:
     from optdrive.train.run import load_run_config
 
     cfg = load_run_config(run_dir)
-    env = Env(SimConfig(scenario="overtaking", n_vehicles=cfg.n_vehicles, road=cfg.road))
+    env = Env(dataclasses.replace(cfg.sim, scenario="overtaking"))
     he = HierarchicalEnv(env, cfg.setup)
     obs, hs = he.reset(jax.random.PRNGKey(0), env.default_params)
     mask = np.asarray(he.action_mask(hs))

@@ -7,6 +7,8 @@ Trajectories come from `optdrive.rollout` (one jitted program per test), as NumP
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,9 +23,9 @@ def scenario_env(sim: SimConfig, params, mode: str) -> HierarchicalEnv:
     return HierarchicalEnv(Env(sim, params), mode)
 
 
-def density_sim(road: str, n_vehicles: int, densities) -> SimConfig:
-    """SimConfig of random traffic large enough for the densest of `densities`."""
-    return sized_for(SimConfig(road=road, n_vehicles=n_vehicles, scenario="random"), densities)
+def density_sim(sim: SimConfig, densities) -> SimConfig:
+    """`sim` with random traffic, its arrays large enough for the densest of `densities`."""
+    return sized_for(dataclasses.replace(sim, scenario="random"), densities)
 
 
 def _host(tr: Trajectory) -> Trajectory:

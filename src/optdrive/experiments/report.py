@@ -16,7 +16,6 @@ from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.units import load_traces, run_dir
 from optdrive.options.core import OPTION_NAMES
 from optdrive.rollout import metrics as M
-from optdrive.sim.config import SimConfig
 from optdrive.train.logs import read_csv
 
 DENSITY_METRICS = {
@@ -94,7 +93,7 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
 
     from optdrive.sim.road import make_road
 
-    sim = SimConfig(road=sw.train.road, n_vehicles=sw.train.n_vehicles)
+    sim = sw.train.sim
     road, dt, dmax = make_road(sim), sim.dt, sim.d_max
     tr = load_traces(out / result["traces"])
     dens, over = tr["density"], tr["overtaking"]
@@ -167,7 +166,7 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
         r = results[Unit("test", name).name]
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
-    data["train_density_max"] = float(sw.train.density_max)
+    data["train_density_max"] = float(sw.train.env.density_max)
     data["claims"] = claims(data)  # this run's policies only: shipped ones are apart
     data["shipped"] = {}
     for s in sw.shipped:

@@ -14,6 +14,7 @@ unit writes  units/<unit>.json  last (atomically): a resumed sweep skips those u
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -184,14 +185,13 @@ def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparam
     import jax
 
     from optdrive.experiments import drive
-    from optdrive.sim.config import SimConfig
     from optdrive.viz import render_rollout
 
     c = sw.train
     key = jax.random.PRNGKey(sw.test_seed)
     k_over, k_dens = jax.random.split(key)
-    over = he_of(SimConfig(n_vehicles=c.n_vehicles, road=c.road, scenario="overtaking"), params)
-    dens = he_of(drive.density_sim(c.road, c.n_vehicles, sw.test_densities), params)
+    over = he_of(dataclasses.replace(c.sim, scenario="overtaking"), params)
+    dens = he_of(drive.density_sim(c.sim, sw.test_densities), params)
     n, steps = sw.test_episodes, sw.overtaking_steps
     # the overtaking trace keeps its states: the GIF shows its first episode, the plotted one
     overtaking = drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams, True)

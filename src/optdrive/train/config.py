@@ -18,6 +18,9 @@ from optdrive.sim.config import TRAFFIC_MIXES, EnvParams, SimConfig, traffic_mix
 
 Setup = Literal["continuous", "options", "combined", "hybrid"]
 
+LEGACY_FIELDS = {"road": "sim", "n_vehicles": "sim", "density_min": "env", "density_max": "env"}
+"""Flat fields of configs written before TrainConfig held a SimConfig and an EnvParams."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -50,14 +53,13 @@ class TrainConfig:
     """Steps per evaluation episode; 0: episode_steps."""
     checkpoint_every: int = 10
     """Write the resume checkpoint every this many episodes (and after the last one)."""
-    road: str = "circuit"
-    """Road preset of the training (and evaluation) simulator."""
-    n_vehicles: int = 50
-    """Vehicle array size N of the simulator (ego included)."""
-    density_min: float = 3.0
-    """Lowest traffic density drawn at reset (vehicles / km / lane)."""
-    density_max: float = 8.0
-    """Highest traffic density drawn at reset (vehicles / km / lane)."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """The simulator of training and evaluation (road, vehicle array size N, ...; its
+    scenario must be 'random': the tests put the policies in the other scenarios)."""
+    env: EnvParams = field(default_factory=EnvParams)
+    """The traced environment parameters of training and evaluation: the densities drawn
+    at reset (density_min, density_max), the reward, the drivers. Two parts are set
+    elsewhere: max_steps by episode_steps, and the fields of the traffic mix by traffic."""
     traffic: str = "varied"
     """Traffic mix of the training (and evaluation) traffic: one of
     optdrive.sim.config.TRAFFIC_MIXES. The default, varied, has slow drivers 5-10 m/s
@@ -70,7 +72,7 @@ class TrainConfig:
         if self.setup not in SETUPS:
             raise ValueError(f"setup={self.setup!r}: must be one of {SETUPS}")
         positive = ("seeds", "episodes", "episode_steps", "buffer_size", "eval_every")
-        for name in positive + ("eval_episodes", "checkpoint_every", "n_vehicles"):
+        for name in positive + ("eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
         for bad in ("warmup_steps", "eval_steps", "first_seed"):
@@ -86,30 +88,39 @@ class TrainConfig:
             raise ValueError(
                 f"warmup_steps={self.warmup_steps} exceeds buffer_size={self.buffer_size}"
             )
-        if not 0 <= self.density_min <= self.density_max:
+        if not isinstance(self.sim, SimConfig) or not isinstance(self.env, EnvParams):
+            raise TypeError("sim, env: must be a SimConfig and an EnvParams")
+        if self.sim.scenario != "random":
+            raise ValueError(f"sim.scenario={self.sim.scenario!r}: training draws 'random' states")
+        e = self.env
+        if not 0 <= e.density_min <= e.density_max:
             raise ValueError(
-                f"density_min={self.density_min}, density_max={self.density_max}: "
+                f"env.density_min={e.density_min}, env.density_max={e.density_max}: "
                 "need 0 <= density_min <= density_max"
             )
         if self.traffic not in TRAFFIC_MIXES:
             raise ValueError(f"traffic={self.traffic!r}: must be one of {sorted(TRAFFIC_MIXES)}")
-        self.sim_config()  # road, n_vehicles: SimConfig checks them
+        default = EnvParams()
+        if e.max_steps != default.max_steps and e.max_steps != self.episode_steps:
+            raise ValueError(f"env.max_steps={e.max_steps}: set by episode_steps; leave it")
+        for k, v in TRAFFIC_MIXES[self.traffic].items():  # no silent override
+            if getattr(e, k) != getattr(default, k) and getattr(e, k) != v:
+                raise ValueError(
+                    f"env.{k}={getattr(e, k)}: traffic={self.traffic!r} sets it to {v} "
+                    "(choose traffic='mixed' to set it yourself)"
+                )
 
     @property
     def eval_len(self) -> int:
         return self.eval_steps or self.episode_steps
 
     def sim_config(self) -> SimConfig:
-        return SimConfig(n_vehicles=self.n_vehicles, road=self.road)
+        return self.sim
 
     def env_params(self) -> EnvParams:
-        """The EnvParams of training and evaluation: densities, episode length, traffic."""
-        params = EnvParams(
-            density_min=self.density_min,
-            density_max=self.density_max,
-            max_steps=self.episode_steps,
-        )
-        return traffic_mix(params, self.traffic)
+        """The EnvParams of training and evaluation: `env` with the traffic mix applied and
+        episodes of episode_steps."""
+        return traffic_mix(self.env, self.traffic).replace(max_steps=self.episode_steps)
 
     def replace(self, **kw) -> TrainConfig:
         return dataclasses.replace(self, **kw)
@@ -120,16 +131,27 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
+        """The config of a to_dict (a run's config.json); fields added since it was
+        written read as their defaults. Configs written before `sim` and `env` (flat
+        road, n_vehicles, density_min, density_max) read as the same configuration."""
         d = dict(d)
         agent = dict(d.pop("agent", {}))
         for k in ("critic_hidden", "actor_hidden"):
             if k in agent:
                 agent[k] = tuple(agent[k])
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"config: unknown fields {unknown}")
-        return cls(**d, agent=AgentConfig(**agent))
+        sim, env = dict(d.pop("sim", {})), dict(d.pop("env", {}))
+        for old, part in LEGACY_FIELDS.items():
+            if old in d:
+                (sim if part == "sim" else env)[old] = d.pop(old)
+        for name, got, typ in (
+            ("config", d, cls),
+            ("sim", sim, SimConfig),
+            ("env", env, EnvParams),
+        ):
+            unknown = sorted(set(got) - {f.name for f in dataclasses.fields(typ)})
+            if unknown:
+                raise ValueError(f"{name}: unknown fields {unknown}")
+        return cls(**d, sim=SimConfig(**sim), env=EnvParams(**env), agent=AgentConfig(**agent))
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)

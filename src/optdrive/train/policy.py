@@ -18,7 +18,7 @@ import numpy as np
 from optdrive.agents.base import LearnerState
 from optdrive.agents.policy import GreedyPolicy
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.sim.config import EnvParams, SimConfig, sized_for
+from optdrive.sim.config import EnvParams, sized_for
 from optdrive.sim.env import Env
 from optdrive.train import checkpoint
 from optdrive.train.config import TrainConfig
@@ -146,7 +146,7 @@ class Run:
     def env(self, scenario: str = "random", density: float | None = None) -> HierarchicalEnv:
         """The run's road and mode on `scenario`, its arrays sized for `density` (the
         training vehicle count where that is more)."""
-        sim = SimConfig(n_vehicles=self.config.n_vehicles, road=self.config.road)
+        sim = self.config.sim
         if density is not None:
             sim = sized_for(sim, [density])
         sim = dataclasses.replace(sim, scenario=scenario)
