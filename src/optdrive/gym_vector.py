@@ -195,12 +195,12 @@ class HighwayVectorEnv(VectorEnv):
         self.render_mode, self.mode = render_mode, mode
         self.render_env = render_env
         self._env = HighwayEnv._make_sim(scenario, config, params, config_fields)
-        self._params = jax.device_put(self._env.default_params)
         avail = jax.local_devices()
         n_dev = min(len(avail) if devices is None else max(int(devices), 1), len(avail))
         while self.num_envs % n_dev:
             n_dev -= 1
         self._mesh = Mesh(np.array(avail[:n_dev]), ("env",))
+        self._params = self._put_params(self._env.default_params)
         self._reset_fn, self._step_fn = _compiled(self._env, mode, self._mesh)
         pc = pieces(self._env, mode)
         self._layout, self._reset_layout = pc.layout, pc.reset_layout
@@ -220,6 +220,12 @@ class HighwayVectorEnv(VectorEnv):
         self._pending = np.zeros((self.num_envs, 2, 2), np.uint32)  # next episode's words
         self._pending_dev = None
         self._state = self._ep = self._mask = self._last_rewards = None
+
+    def _put_params(self, params: EnvParams) -> EnvParams:
+        # replicated on the mesh once, as the step's in_shardings want them: left on one
+        # device, all ~46 leaves were re-sharded on every step (4.8 ms of a 10 ms step at
+        # B = 256 on 2 devices)
+        return jax.device_put(params, NamedSharding(self._mesh, PartitionSpec()))
 
     # ---- properties -----------------------------------------------------------------------
     @property
@@ -256,7 +262,7 @@ class HighwayVectorEnv(VectorEnv):
             super().reset(seed=seed)  # VectorEnv.np_random / np_random_seed
         if options and "params" in options:
             Env(self._env.config, options["params"])  # validates; raises ValueError
-            self._params = jax.device_put(options["params"])
+            self._params = self._put_params(options["params"])
         words = np.empty((self.num_envs, 2, 2), np.uint32)
         for i, s in enumerate(seeds):
             if s is not None or self._rngs[i] is None:
