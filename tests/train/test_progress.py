@@ -48,3 +48,16 @@ def test_with_a_callback_no_bar_unless_asked(capsys):
 def test_no_bar_when_turned_off(capsys):
     _fake_trainer()(np.zeros(2, np.uint32), progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_the_rate_counts_only_the_bars_own_episodes(capsys):
+    """A resumed run's bar divides the steps of the episodes it saw by their wall-clock,
+    not all the run's steps by this process's time."""
+    from optdrive.train.progress import TrainProgress
+
+    c = tiny("options", episodes=5)
+    bar = TrainProgress(c, start_episode=3)
+    bar.episode({"return": np.zeros(2)}, 4, 2.0)
+    bar.close()
+    rate = c.seeds * c.episode_steps / 2.0
+    assert f"{rate:,.0f} seed-steps/s" in capsys.readouterr().err

@@ -306,14 +306,11 @@ class Trainer:
             progress = callback is None
         ts = self.init(key) if state is None else state
         bar = TrainProgress(self.config, int(ts.episode)) if progress else None
-        wall = 0.0  # this call's training time (episodes and evaluations), s
         history = []
 
         def report(kind, ts, m, n):
-            nonlocal wall
-            wall += float(m["wall_s"])
             if bar is not None and kind == "episode":
-                bar.episode(m, n, wall)
+                bar.episode(m, n, float(m["wall_s"]))
             elif bar is not None:
                 bar.evaluation(float(np.mean(m["reward_mean"])))
             if callback is not None:

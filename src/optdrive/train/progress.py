@@ -26,12 +26,14 @@ class TrainProgress:
         # the first evaluation and episode compile first: say so, not a bare 0 %
         self.bar.set_postfix_str("compiling…")
         self.last_eval: float | None = None
+        self.start, self.wall = start_episode, 0.0  # seed-steps/s: this bar's episodes
 
-    def episode(self, metrics: dict, episodes_done: int, train_wall_s: float) -> None:
-        """After an episode: metrics["return"] (R,); train_wall_s: training time so far."""
+    def episode(self, metrics: dict, episodes_done: int, wall_s: float) -> None:
+        """After an episode: metrics["return"] (R,); wall_s: that episode's wall-clock."""
         self.bar.update(episodes_done - self.bar.n)
-        steps = self.c.seeds * episodes_done * self.c.episode_steps
-        rate = steps / train_wall_s if train_wall_s > 0 else 0.0
+        self.wall += wall_s
+        steps = self.c.seeds * (episodes_done - self.start) * self.c.episode_steps
+        rate = steps / self.wall if self.wall > 0 else 0.0
         text = f"ret {np.mean(metrics['return']):.1f}, {rate:,.0f} seed-steps/s"
         if self.last_eval is not None:
             text += f", eval {self.last_eval:.3f}"

@@ -103,7 +103,7 @@ class Run:
             self.episodes.write(_per_seed_rows(head, m, c.seeds))
             self.tb.scalars("train", m, env_steps)
             if self.bar is not None:
-                self.bar.episode(m, n, self.wall)
+                self.bar.episode(m, n, dt)
             if n % c.checkpoint_every == 0 or n == c.episodes:
                 t0 = time.perf_counter()
                 self.save_checkpoint(ts)
