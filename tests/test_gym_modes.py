@@ -15,7 +15,13 @@ SPACES = {
 }
 
 
-@pytest.mark.parametrize("mode", sorted(SPACES))
+# continuous in the fast tier; the others (one compile each) slow
+FAST = ("continuous",)
+
+
+@pytest.mark.parametrize(
+    "mode", [m if m in FAST else pytest.param(m, marks=pytest.mark.slow) for m in sorted(SPACES)]
+)
 def test_check_env_every_mode(mode):
     env = gymnasium.make("optdrive/Highway-v0", mode=mode)
     assert isinstance(env.action_space, SPACES[mode])
@@ -34,6 +40,7 @@ def test_check_env_every_mode(mode):
     env.close()
 
 
+@pytest.mark.slow  # compiles the options-mode env
 def test_options_mode_override_flag_and_bad_choices():
     env = gymnasium.make("optdrive/Highway-v0", mode="options").unwrapped
     env.reset(seed=0)
@@ -52,6 +59,7 @@ def test_options_mode_override_flag_and_bad_choices():
             env.step(bad)
 
 
+@pytest.mark.slow  # compiles the hybrid-mode env
 def test_hybrid_mode_bad_actions():
     env = gymnasium.make("optdrive/Highway-v0", mode="hybrid").unwrapped
     env.reset(seed=0)

@@ -17,6 +17,8 @@ from optdrive.gym import HighwayEnv
 from optdrive.gym_vector import HighwayVectorEnv
 from optdrive.sim import EnvParams
 
+pytestmark = pytest.mark.slow  # each test compiles a vector env program of its own mode and shape
+
 ENV_ID = "optdrive/Highway-v0"
 # dense traffic and no safety layer: full-throttle egos collide at different steps, so
 # episodes end at different times in different envs (staggered autoresets)

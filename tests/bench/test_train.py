@@ -144,6 +144,7 @@ def test_bench_train_pair_runs_at_once_each_on_its_own_core(monkeypatch, tmp_pat
         bt._pair_in_subprocesses(("continuous", "hybrid"), (a, b), bt.TrainBench())
 
 
+@pytest.mark.slow  # compiles a training program
 def test_fill_makes_the_gradient_steps_sample_the_whole_buffer():
     """--fill 1.0: the replay indices of the timed steps span every slot (as late in a long
     run), not only those the bench's episodes wrote; writing goes on after the fill."""

@@ -20,6 +20,7 @@ OT = Env(SimConfig(scenario="overtaking", n_vehicles=4))
 HE = HierarchicalEnv(OT, "options")
 
 
+@pytest.mark.slow  # compiles the overtaking benchmark's rollouts
 def test_scripted_overtake_passes_the_slow_car_returns_right_and_beats_following():
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     params = OT.default_params

@@ -170,6 +170,7 @@ def _safe_reference(road, params, oparams, state, v_t, d_t, d_max):
     return np.array(out)
 
 
+@pytest.mark.slow  # compiles Safe per option subset
 def test_safe_reuses_cached_bounds_exactly_and_checks_only_the_options_asked_for():
     """On states of a dense curved road: Safe of every option equals the definition (every
     interpolated state's bounds recomputed); asked for a subset, the subset is unchanged

@@ -26,6 +26,7 @@ def hier_state(h, vehicles, active=(-1, -1)):
     return h._hier_state(sim, jnp.array(active, jnp.int32), P)
 
 
+@pytest.mark.slow  # compiles its own env programs
 def test_options_mask_keeps_a_running_option_and_overrides():
     h = HierarchicalEnv(ROAD_ENV, "options")
     hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR], active=(VI, VI))
@@ -38,6 +39,7 @@ def test_options_mask_keeps_a_running_option_and_overrides():
     assert not bool(info["option_overridden"])
 
 
+@pytest.mark.slow  # compiles its own env programs
 def test_options_choice_outside_mask_with_none_active_takes_emergency():
     h = HierarchicalEnv(ROAD_ENV, "options")
     # closing in on a slow leader with a car alongside: only the emergency option is open
@@ -61,6 +63,7 @@ def test_combined_mask_when_only_the_longitudinal_option_terminates():
     assert not mask[[0, 1, 3], :].any()
 
 
+@pytest.mark.slow  # compiles its own env programs
 def test_combined_actions_decode_per_direction():
     h = HierarchicalEnv(ROAD_ENV, "combined")
     hs = hier_state(h, [{"s": 0.0, "lane": 0, "v": 25.0}, FAR])
@@ -80,6 +83,7 @@ def test_emergency_option_terminates_every_step_with_reason():
 DENSE = optdrive.make(config=SimConfig(n_vehicles=80))
 
 
+@pytest.mark.slow  # each mode compiles its own rollout
 @pytest.mark.parametrize("mode", MODES)
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1), density=st.floats(2.0, 16.0))

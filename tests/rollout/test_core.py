@@ -18,6 +18,7 @@ def _run(mode, steps, key, **kw):
     return jax.jit(lambda k: rollout(he, RandomPolicy(mode), k, steps, **kw))(key)
 
 
+@pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
 @pytest.mark.parametrize("mode", ["continuous", "hybrid"])
 def test_jit_equals_no_jit_and_each_key_gives_its_own_episode(mode):
     he = HierarchicalEnv(ENV, mode)
@@ -34,6 +35,7 @@ def test_jit_equals_no_jit_and_each_key_gives_its_own_episode(mode):
     assert not np.array_equal(np.asarray(other.v), np.asarray(jitted.v))
 
 
+@pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
 def test_the_loop_is_the_env_step_by_step():
     """Reference: the same keys through HierarchicalEnv.step_env by hand."""
     he, policy = HierarchicalEnv(ENV, "options"), RandomPolicy("options")
@@ -63,6 +65,7 @@ def test_one_episode_ends_at_truncation_and_the_state_is_frozen():
     assert np.asarray(tr.first).nonzero()[0].tolist() == [0]
 
 
+@pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
 def test_autoreset_counts_every_step_and_marks_where_episodes_begin():
     params = ENV.default_params.replace(max_steps=10)
     tr = _run("combined", 25, jax.random.PRNGKey(1), params=params, autoreset=True)
@@ -71,6 +74,7 @@ def test_autoreset_counts_every_step_and_marks_where_episodes_begin():
     assert np.asarray(tr.first).nonzero()[0].tolist() == [0, 10, 20]
 
 
+@pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
 def test_batched_rollouts_probe_and_a_policy_of_another_mode():
     he = HierarchicalEnv(ENV, "hybrid")
     tr = jax.jit(
@@ -84,6 +88,7 @@ def test_batched_rollouts_probe_and_a_policy_of_another_mode():
         rollout(he, RandomPolicy("options"), jax.random.PRNGKey(0), 3)
 
 
+@pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
 def test_reward_costs_recompose_the_reward_of_a_rollout():
     """1 - the sum of the costs, recomputed from the traces (v, d, gap), is each episode's
     reward_mean: the traces hold what the reward saw."""

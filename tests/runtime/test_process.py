@@ -30,6 +30,7 @@ threading.Event().wait()
 """
 
 
+@pytest.mark.slow  # multi-process
 @pytest.mark.parametrize("fallback", [False, True], ids=["pdeathsig", "watchdog"])
 def test_a_worker_dies_when_its_parent_is_killed(fallback):
     worker = textwrap.dedent(WORKER.format(fallback=fallback))
@@ -43,6 +44,7 @@ def test_a_worker_dies_when_its_parent_is_killed(fallback):
     assert not alive, alive
 
 
+@pytest.mark.slow  # multi-process
 def test_a_worker_ignores_ctrl_c():
     """A Ctrl-C reaches the whole process group; the sweep's parent stops its workers."""
     code = (

@@ -58,6 +58,7 @@ def _python(code: str, **env):
     )
 
 
+@pytest.mark.slow  # a fresh interpreter per check
 def test_import_tunes_and_llvm_accepts_the_option():
     # XLA exits the process on an LLVM option it does not know: compiling proves it is known
     code = (
@@ -72,6 +73,7 @@ def test_import_tunes_and_llvm_accepts_the_option():
     assert float(value) == 2.0 * 64 * 32
 
 
+@pytest.mark.slow  # a fresh interpreter per check
 def test_import_after_the_backend_started_warns():
     code = "import jax.numpy as jnp\njnp.ones(1).block_until_ready()\nimport optdrive\n"
     out = _python(code)
@@ -81,6 +83,7 @@ def test_import_after_the_backend_started_warns():
     assert "imported after JAX started" not in quiet.stderr
 
 
+@pytest.mark.slow  # a fresh interpreter per check
 def test_no_module_starts_the_backend_on_import_and_the_check_sees_a_start():
     """Importing every module the commands and the workers use starts nothing; a jnp
     constant (once at module level in the simulator) does, and configure() then refuses

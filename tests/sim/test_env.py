@@ -28,6 +28,7 @@ def _rollout(env, key, steps, policy="idm", params=P):
     return jax.lax.scan(body, state, jax.random.split(key, steps))
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_jit_equals_no_jit():
     key = jax.random.PRNGKey(3)
     obs, state = ENV.reset(key, P)
@@ -57,6 +58,7 @@ def test_step_traces_once():
     step(jax.random.PRNGKey(9), state, jnp.zeros(2), P.replace(speed_limit=25.0))
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_same_key_same_rollout_different_keys_differ():
     run = jax.jit(lambda k: _rollout(ENV, k, 200, policy="random"))
     a = run(jax.random.PRNGKey(1))
@@ -67,6 +69,7 @@ def test_same_key_same_rollout_different_keys_differ():
     assert not np.allclose(np.asarray(a[0].s), np.asarray(c[0].s))
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_long_idm_rollout_is_finite_and_collision_free():
     state, (obs, r, term, trunc, other, v) = jax.jit(lambda k: _rollout(ENV, k, 5000))(
         jax.random.PRNGKey(7)
@@ -107,6 +110,7 @@ def test_collision_terminates_with_minus_one():
     assert bool(term) and not bool(trunc) and float(r) == -1.0
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_cut_in_is_survived():
     env = optdrive.make("cut_in")
     state, (obs, r, term, trunc, other, v) = jax.jit(
@@ -146,6 +150,7 @@ def test_impossible_params_name_field(field, kwargs):
         optdrive.Env(SimConfig(), EnvParams(**kwargs))
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_batched_reset_and_step_vmap():
     keys = jax.random.split(jax.random.PRNGKey(0), 8)
     # jitted: vmap is under test here, not eager execution (test_jit_equals_no_jit)
@@ -163,6 +168,7 @@ def test_batched_reset_and_step_vmap():
     assert np.all(np.diff(counts) >= 0) and counts[-1] > counts[0]
 
 
+@pytest.mark.slow  # compiles its own env programs (or runs op by op)
 def test_step_batch_equals_vmapped_step():
     """The cond-based batched auto-reset gives what vmapping `step` gives, resets included."""
     params = P.replace(max_steps=3)  # force resets within a few steps

@@ -352,6 +352,7 @@ def test_no_collision_in_dense_traffic_of_any_mix(seed, mix, density):
     assert not bool(hit) and int(other) == 0
 
 
+@pytest.mark.slow  # a long rollout of its own scenario
 def test_no_collision_when_the_ego_sweeps_across_the_road():
     """Regression (the paper run, continuous seed 9, the evaluation after episode 170): the
     ego at 36 m/s in the left lane steered as far right as the bounds allowed, crossing all
@@ -453,6 +454,7 @@ def _sweep_run(road, substeps):
 _SWEEPS = {}
 
 
+@pytest.mark.slow  # hypothesis: one compile per drawn shape
 @settings(max_examples=12, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),

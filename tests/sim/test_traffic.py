@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import optdrive
 from optdrive.sim import EnvParams, SimConfig
@@ -37,6 +38,7 @@ def test_idm_free_road_tends_to_desired_speed():
     assert np.all(np.diff(v) >= -1e-4) and v.max() <= 25.0 + 1e-3
 
 
+@pytest.mark.slow  # a long rollout of its own scenario
 def test_idm_stops_behind_standstill_obstacle_at_s0_or_more():
     env = optdrive.make(
         config=SimConfig(road="straight", n_lanes=1, n_vehicles=3, scenario="overtaking")
@@ -157,6 +159,7 @@ def test_no_lane_change_starts_while_the_braking_criterion_with_the_target_lane_
     assert _targets([far, me, stopped, left], lax)[1] == 1
 
 
+@pytest.mark.slow  # a long rollout of its own scenario
 def test_overtaking_benchmark_vehicle_keeps_its_lane_and_the_idm_ego_passes_it():
     """Regression: an IDM/MOBIL slow vehicle yielded to the approaching ego by moving left."""
     from optdrive.sim.idm_ego import idm_ego_action

@@ -5,6 +5,8 @@ import pytest
 
 from optdrive.train.pretrained import load_pretrained
 
+pytestmark = pytest.mark.slow  # compiles training and evaluation programs
+
 
 def test_a_tuple_of_policies_equals_separate_evaluations():
     run = load_pretrained("options")

@@ -11,6 +11,8 @@ from optdrive.train.incremental import Checkpointer
 from optdrive.train.loop import make_train
 from tests.train.conftest import tiny
 
+pytestmark = pytest.mark.slow  # trains to write checkpoints
+
 T, CAPACITY = 40, 50  # every episode adds 40 rows to a 50-row ring: it wraps from episode 2
 
 

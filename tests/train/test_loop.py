@@ -8,6 +8,8 @@ import pytest
 from optdrive.train import make_train
 from tests.train.conftest import tiny
 
+pytestmark = pytest.mark.slow  # every test here trains: a training program per setup
+
 
 def _train(tr, key, episodes=3):
     """Episodes only (no evaluation): the loop of Trainer.__call__ without its extras."""
@@ -22,7 +24,7 @@ def _params(ts):
     return jax.tree_util.tree_leaves((ts.seeds.learner.critic, ts.seeds.learner.actor))
 
 
-@pytest.mark.slow  # trains each setup twice (35-55 s a setup on 2 busy cores)
+# trains each setup twice (35-55 s a setup on 2 busy cores)
 @pytest.mark.parametrize("setup", ["continuous", "options", "combined", "hybrid"])
 def test_same_key_same_parameters_and_seeds_differ(setup):
     tr = make_train(tiny(setup))

@@ -15,6 +15,8 @@ from optdrive.train.policy import select_best
 from optdrive.train.run import Run, train_run
 from tests.train.conftest import tiny
 
+pytestmark = pytest.mark.slow  # trains, kills and resumes runs
+
 
 def _digest(folder):
     return {
