@@ -140,6 +140,7 @@ def test_lane_change_option_in_the_env_is_comfortable(v0):
     np.testing.assert_allclose(v[:n], v0, atol=1e-3)  # single options keep the speed
 
 
+@pytest.mark.slow  # a rollout of its own length
 def test_velocity_change_option_keeps_comfortable_acceleration():
     h = HierarchicalEnv(ROAD_ENV, "options")
     hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": 20.0}, FAR])
@@ -153,7 +154,10 @@ def test_velocity_change_option_keeps_comfortable_acceleration():
     np.testing.assert_allclose(d[:n], 5.4, atol=1e-3)
 
 
-@pytest.mark.parametrize("mode, up, down", [("options", VI, VD), ("combined", 4 * 3, 4 * 2)])
+@pytest.mark.parametrize(
+    "mode, up, down",  # combined compiles an env of its own: slow
+    [("options", VI, VD), pytest.param("combined", 4 * 3, 4 * 2, marks=pytest.mark.slow)],
+)
 def test_repeated_velocity_changes_keep_changing_the_speed(mode, up, down):
     """vel_up chosen again and again on a free road climbs multiple after multiple (a
     velocity change ends within eps_v of its multiple; one started there must target the

@@ -51,7 +51,7 @@ def test_step_traces_once():
     def step(key, state, action, params):
         return env.step(key, state, action, params)
 
-    _, state = env.reset(jax.random.PRNGKey(0), P)
+    _, state = jax.jit(env.reset)(jax.random.PRNGKey(0), P)  # one program, not op by op
     for i in range(4):
         _, state, *_ = step(jax.random.PRNGKey(i), state, jnp.array([0.1 * i, 0.0]), P)
     # new parameter values are traced, not static: still one trace
