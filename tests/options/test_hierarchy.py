@@ -22,8 +22,13 @@ FAR = {"s": 1500.0, "lane": 0, "v": 20.0}
 
 
 def hier_state(h, vehicles, active=(-1, -1)):
-    sim = h.env.with_bounds(build(h.env.road, vehicles, n=4), P)
-    return h._hier_state(sim, jnp.array(active, jnp.int32), P)
+    # one compiled program per mode (loaded from the session's compile cache after the
+    # first), not a few hundred op-by-op compiles
+    @jax.jit
+    def make(state, active):
+        return h._hier_state(h.env.with_bounds(state, P), active, P)
+
+    return make(build(h.env.road, vehicles, n=4), jnp.array(active, jnp.int32))
 
 
 @pytest.mark.slow  # compiles its own env programs

@@ -59,11 +59,15 @@ def test_idm_stops_behind_standstill_obstacle_at_s0_or_more():
 ENV3 = optdrive.make(config=SimConfig(road="straight", n_vehicles=4, scenario="overtaking"))
 
 
+@jax.jit
+def _target_lanes(state, params):
+    # one compiled program (params traced), not a few hundred op-by-op compiles
+    _, _, tgt = traffic_actions(ENV3.road, params, state, lane_neighbours(ENV3.road, state))
+    return tgt
+
+
 def _targets(vehicles, params=P):
-    state = build(ENV3.road, vehicles, n=4)
-    nb = lane_neighbours(ENV3.road, state)
-    _, _, tgt = traffic_actions(ENV3.road, params, state, nb)
-    return np.asarray(tgt)
+    return np.asarray(_target_lanes(build(ENV3.road, vehicles, n=4), params))
 
 
 EGO_FAR = {"s": 1500.0, "lane": 2, "v": 25.0}
