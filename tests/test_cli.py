@@ -12,7 +12,7 @@ from optdrive.cli import main
 from tests.procs import popen, wait_until
 
 
-@pytest.mark.slow  # a CLI subprocess that compiles a rollout and renders
+@pytest.mark.slow  # compiles a rollout and renders a GIF
 def test_render_writes_gif_and_metrics(tmp_path, capsys):
     out = tmp_path / "ride.gif"
     main(["render", "--steps", "20", "--out", str(out), "--json"])
@@ -27,7 +27,6 @@ def test_bad_input_is_one_clear_error(tmp_path, capsys):
     assert e.value.code == 2 and "steps=0" in capsys.readouterr().err
 
 
-@pytest.mark.slow  # a CLI subprocess on two host devices
 @pytest.mark.slow  # a process of its own (30 s)
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
 def test_bench_sim_splits_the_batch_over_the_cores():

@@ -85,10 +85,7 @@ def test_mp4_without_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize(
-    "policy",  # idm reuses the fixture's rollout; the others compile their own
-    ["idm", "random", "zero"],
-)
+@pytest.mark.parametrize("policy", ["idm", "random", "zero"])
 def test_rollout_metrics_are_finite(env, idm_run, policy):
     tr = idm_run if policy == "idm" else drive(env, policy, jax.random.key(1))
     assert tr.reward.shape == (STEPS,) and tr.states.s.shape == (STEPS, env.config.n_vehicles)
