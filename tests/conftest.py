@@ -17,14 +17,17 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 
 def pytest_configure(config):
-    """The fast tier (a selection without the slow tests, the default) compiles with LLVM
-    at -O0. Its programs run a few steps each, so compilation is nearly all of its time;
-    -O0 compiles them ~40 % faster (7.5 -> 4.5 s for one env step). The slow tier, which
-    trains and runs long rollouts, keeps XLA's default (-O2), the code users run. Set
-    here, before any test module imports JAX, and inherited by xdist workers and the
+    """The fast tier (a selection without the slow tests, the default) compiles for
+    compile speed. Its programs run a few steps each, so compilation is nearly all of its
+    time: LLVM at -O0 (one env step compiles in 4.5 s instead of 7.5 s), and XLA:CPU's
+    older elementwise emitter instead of its fusion emitters (halves the rest: 6.8 -> 3.7 s
+    for one env step at -O0, 40 -> 19 ms for each op run eagerly). The slow tier, which
+    trains and runs long rollouts, keeps XLA's defaults, the code users run. Set here,
+    before any test module imports JAX, and inherited by xdist workers and the
     subprocesses tests start."""
     if "not slow" in (config.option.markexpr or ""):
         from optdrive.runtime.xla import with_flag
 
         flags = os.environ.get("XLA_FLAGS", "")
-        os.environ["XLA_FLAGS"] = with_flag(flags, "--xla_backend_optimization_level", 0)
+        flags = with_flag(flags, "--xla_backend_optimization_level", 0)
+        os.environ["XLA_FLAGS"] = with_flag(flags, "--xla_cpu_use_fusion_emitters", "false")
