@@ -111,6 +111,62 @@ def test_truncation_at_max_steps():
     assert flags == [False, False, True]
 
 
+def test_steps_equal_the_pure_pieces_with_the_same_keys():
+    """The env's packed state and params (`Flat`) change nothing: five steps equal the
+    functional reset/outputs pieces run on the unpacked pytrees with the same keys."""
+    import jax
+    import jax.numpy as jnp
+
+    from optdrive.gym import pieces
+
+    e = HighwayEnv(params=EnvParams(max_steps=50))
+    obs, _ = e.reset(seed=4)
+    pc = pieces(e.sim, "continuous")
+    state = e.state
+    state = jax.tree_util.tree_map(jnp.copy, state)  # the env donates its own
+    outputs = jax.jit(pc.outputs)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        obs, r, term, trunc, info = e.step(a)
+        state, out = outputs(e._key, state, jnp.asarray(a), e.params)
+        np.testing.assert_array_equal(obs, np.asarray(out["obs"]))
+        assert r == float(out["reward"]) and term == bool(out["terminated"])
+        assert info["t"] == int(state.t) == int(e.state.t)
+    mine_and_ref = zip(
+        jax.tree_util.tree_leaves(e.state), jax.tree_util.tree_leaves(state), strict=True
+    )
+    for mine, ref in mine_and_ref:
+        np.testing.assert_array_equal(np.asarray(mine), np.asarray(ref))
+
+
+def test_flat_round_trips_a_pytree_of_mixed_dtypes():
+    from optdrive.gym import flat_of, flatten, unflatten
+
+    tree = {
+        "a": np.arange(6, dtype=np.float32).reshape(2, 3),
+        "b": np.array([True, False]),
+        "c": np.int32(7),
+        "d": np.array([1.5], np.float32),
+    }
+    flat = flat_of(tree)
+    bufs = flatten(flat, tree)
+    assert [b.dtype for b in bufs] == list(flat.dtypes) and len(bufs) == 3
+    back = unflatten(flat, bufs)
+    for k in tree:
+        assert back[k].dtype == tree[k].dtype
+        np.testing.assert_array_equal(np.asarray(back[k]), tree[k])
+
+
+def test_params_that_the_compiled_dtype_cannot_hold_raise_naming_the_field():
+    e = HighwayEnv(params=EnvParams(max_steps=3))
+    e.reset(seed=0)
+    with pytest.raises(ValueError, match=r"max_steps=2.5"):
+        e.reset(options={"params": EnvParams(max_steps=2.5)})
+    e.reset(options={"params": EnvParams(max_steps=2)})  # integers for floats are fine
+    assert [e.step(np.zeros(2))[3] for _ in range(2)] == [False, True]
+
+
 def test_constructor_errors():
     with pytest.raises(ValueError, match="not both"):
         HighwayEnv(config=SimConfig(), n_vehicles=10)

@@ -96,7 +96,7 @@ def pack(out: dict, layout: Layout) -> jnp.ndarray:
 
 
 _PIECES: dict[tuple[SimConfig, str], Pieces] = {}
-_COMPILED: dict[tuple[SimConfig, str], tuple[Any, Any, Layout]] = {}
+_COMPILED: dict[tuple[SimConfig, str], Compiled] = {}
 _COMPILED_LOCK = threading.RLock()
 
 
@@ -141,33 +141,95 @@ def pieces(env: Env, mode: str = "continuous") -> Pieces:
         return found
 
 
-def _compiled(env: Env, mode: str = "continuous"):
-    """(reset_fn, step_fn, layout, state_def) of the single env, jitted, cached per
-    SimConfig and mode.
+class Flat(NamedTuple):
+    """Where each array of a pytree lies in one flat buffer per dtype.
 
-    reset_fn(key, params) -> (obs, state, info)
-    step_fn(key, state leaves, action, params leaves) -> (state' leaves, packed (layout's
-    size,) float32). State and params travel as flat tuples of arrays (state_def and
-    EnvParams' treedef rebuild them inside): jit flattens a tuple in C++, while each
-    dataclass node (EnvParams, SimState, HierState, OptionStatus) is a call back into
-    Python on every step.
+    A jitted call costs ~0.6 us per argument array and ~2 us per result array on top of its
+    arithmetic; the single env's state and params are 60-70 arrays, so they cross the jit
+    boundary as 2-3 buffers (`flatten`) and are cut back into arrays inside (`unflatten`)."""
+
+    treedef: Any
+    dtypes: tuple  # the buffers' dtypes, in buffer order
+    spec: tuple  # per leaf: (buffer index, start, size, shape)
+
+
+def flat_of(tree) -> Flat:
+    """The Flat of `tree`, a pytree of arrays or ShapeDtypeStructs."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    dtypes = tuple(sorted({np.dtype(x.dtype) for x in leaves}, key=str))
+    ends, spec = [0] * len(dtypes), []
+    for x in leaves:
+        g, size = dtypes.index(np.dtype(x.dtype)), int(np.prod(x.shape, dtype=np.int64))
+        spec.append((g, ends[g], size, tuple(x.shape)))
+        ends[g] += size
+    return Flat(treedef, dtypes, tuple(spec))
+
+
+def flatten(flat: Flat, tree) -> tuple:
+    """`tree` (of `flat`'s structure and dtypes) as one 1-D buffer per dtype."""
+    leaves = flat.treedef.flatten_up_to(tree)
+    return tuple(
+        jnp.concatenate(
+            [jnp.ravel(x) for x, (g, *_) in zip(leaves, flat.spec, strict=True) if g == i]
+        )
+        for i in range(len(flat.dtypes))
+    )
+
+
+def unflatten(flat: Flat, buffers) -> Any:
+    """The inverse of `flatten`."""
+    leaves = [buffers[g][lo : lo + n].reshape(shape) for g, lo, n, shape in flat.spec]
+    return flat.treedef.unflatten(leaves)
+
+
+class Compiled(NamedTuple):
+    """The single env's jitted functions for one (SimConfig, mode); see `_compiled`."""
+
+    reset: Any
+    step: Any
+    state: Any
+    params: Any
+    layout: Layout
+    params_flat: Flat
+
+
+def _compiled(env: Env, mode: str = "continuous") -> Compiled:
+    """The single env's jitted functions, cached per SimConfig and mode.
+
+    reset(key, params buffers) -> (obs, state buffers, info)
+    step(key, state buffers, action, params buffers) -> (state' buffers, packed (layout's
+    size,) float32)
+    state(state buffers) -> the state pytree; params(params) -> params buffers.
+    State and params travel as one buffer per dtype (`Flat`): 2-3 arrays instead of 60-70
+    (the state is 15-23 arrays, EnvParams 46), 45 us of a ~300 us step.
     """
     with _COMPILED_LOCK:
         fns = _COMPILED.get((env.config, mode))
         if fns is not None:
             return fns
         pc = pieces(env, mode)
+        p_flat = flat_of(jax.tree_util.tree_map(jnp.asarray, env.default_params))
         state0 = jax.eval_shape(pc.reset, jax.random.key(0), env.default_params)[1]
-        state_def = jax.tree_util.tree_structure(state0)
-        params_def = jax.tree_util.tree_structure(env.default_params)
+        s_flat = flat_of(state0)
 
-        def step_fn(key, leaves, action, p_leaves):
-            state, params = state_def.unflatten(leaves), params_def.unflatten(p_leaves)
+        def reset_fn(key, p_bufs):
+            obs, state, info = pc.reset(key, unflatten(p_flat, p_bufs))
+            return obs, flatten(s_flat, state), info
+
+        def step_fn(key, s_bufs, action, p_bufs):
+            state, params = unflatten(s_flat, s_bufs), unflatten(p_flat, p_bufs)
             new, out = pc.outputs(key, state, action, params)
-            return tuple(jax.tree_util.tree_leaves(new)), pack(out, pc.layout)
+            return flatten(s_flat, new), pack(out, pc.layout)
 
-        # the state is donated: each step replaces it, so its buffers are reused in place
-        fns = (jax.jit(pc.reset), jax.jit(step_fn, donate_argnums=1), pc.layout, state_def)
+        fns = Compiled(
+            jax.jit(reset_fn),
+            # the state is donated: each step replaces it, so its buffers are reused in place
+            jax.jit(step_fn, donate_argnums=1),
+            jax.jit(lambda b: unflatten(s_flat, b)),
+            jax.jit(lambda p: flatten(p_flat, p)),
+            pc.layout,
+            p_flat,
+        )
         _COMPILED[(env.config, mode)] = fns
         return fns
 
@@ -333,8 +395,8 @@ class HighwayEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.mode = mode
         self._env = self._make_sim(scenario, config, params, config_fields)
-        fns = _compiled(self._env, mode)
-        self._reset_fn, self._step_fn, self._layout, self._state_def = fns
+        self._fns = _compiled(self._env, mode)
+        self._layout = self._fns.layout
         self._set_params(self._env.default_params)
         dt = self._env.config.dt
         if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
@@ -344,7 +406,7 @@ class HighwayEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
         self.action_space = action_space(mode)
         self._mask = None
-        self._leaves = None  # the state's arrays (see _compiled)
+        self._leaves = None  # the state's buffers (see _compiled)
         self._key = None
         self._last_reward: float | None = None
 
@@ -383,13 +445,28 @@ class HighwayEnv(gymnasium.Env):
     @property
     def state(self):
         """The current state (device arrays; a HierState outside the continuous mode), None
-        before the first reset. It is donated to the next step: do not keep it across steps."""
-        return None if self._leaves is None else self._state_def.unflatten(self._leaves)
+        before the first reset. A copy cut from the env's state buffers: the next step
+        does not change it."""
+        return None if self._leaves is None else self._fns.state(self._leaves)
 
     def _set_params(self, params: EnvParams) -> None:
-        # device arrays once: no per-step conversion of ~45 Python scalars
+        # packed once into device buffers: no per-step conversion of ~45 Python scalars.
+        # Each leaf takes the dtype the step was compiled for; an integer or boolean field
+        # whose value that dtype cannot hold is an error, not a silent rounding.
+        flat = self._fns.params_flat
+        cast = []
+        leaves = jax.tree_util.tree_leaves_with_path(params)
+        for (path, x), (g, _, _, shape) in zip(leaves, flat.spec, strict=True):
+            a, dtype = np.asarray(x), flat.dtypes[g]
+            c = a.astype(dtype)
+            exact = dtype.kind == "f" and a.dtype.kind in "biuf" or np.array_equal(c, a)
+            if c.shape != shape or not exact:
+                raise ValueError(
+                    f"params{jax.tree_util.keystr(path)}={x!r}: must be {dtype} of shape {shape}"
+                )
+            cast.append(c)
         self._params = jax.device_put(params)
-        self._p_leaves = tuple(jax.tree_util.tree_leaves(self._params))
+        self._p_leaves = self._fns.params(flat.treedef.unflatten(cast))
 
     # ---- API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -404,8 +481,7 @@ class HighwayEnv(gymnasium.Env):
         words = self.np_random.integers(0, 2**32, size=(2, 2), dtype=np.uint32)
         k_reset = jax.random.wrap_key_data(jnp.asarray(words[0]), impl="threefry2x32")
         self._key = jax.random.wrap_key_data(jnp.asarray(words[1]), impl="threefry2x32")
-        obs, state, info = self._reset_fn(k_reset, self._params)
-        self._leaves = tuple(jax.tree_util.tree_leaves(state))
+        obs, self._leaves, info = self._fns.reset(k_reset, self._p_leaves)
         self._last_reward = None
         obs, info = jax.device_get((obs, info))
         info = _to_host_info(info)
@@ -416,7 +492,7 @@ class HighwayEnv(gymnasium.Env):
         if self._leaves is None:
             raise RuntimeError("HighwayEnv.step: call reset() before step()")
         a = check_action(self.mode, action)
-        self._leaves, packed = self._step_fn(self._key, self._leaves, a, self._p_leaves)
+        self._leaves, packed = self._fns.step(self._key, self._leaves, a, self._p_leaves)
         info = _unpack(np.asarray(packed), self._layout)
         self._mask = info.get("action_mask")
         obs = np.asarray(info.pop("obs"), np.float32)
