@@ -199,3 +199,12 @@ def test_an_interrupted_pair_leaves_no_child_running(monkeypatch, tmp_path):
     assert first[0].wait(timeout=30) == -9
     with pytest.raises(psutil.NoSuchProcess):
         psutil.Process(first[0].pid)
+
+
+def test_update_gflops_takes_the_env_steps_out_of_the_wall_clock():
+    from optdrive.bench.train import update_gflops
+
+    # 1e4 seed-steps in 3 s, of which the env steps at 1e4/s took 1 s: 2 s of updates of
+    # 1e4 x 64 rows x 1e5 flop = 6.4e10 flop -> 32 GFLOP/s
+    assert update_gflops(10_000, 3.0, 10_000.0, 64, 1e5) == pytest.approx(32.0)
+    assert update_gflops(10_000, 0.9, 10_000.0, 64, 1e5) is None  # env took it all

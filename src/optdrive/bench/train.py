@@ -99,6 +99,17 @@ def update_flops_per_row(learner, agent_cfg) -> float:
     return float(cost["flops"]) / (period * B)
 
 
+def update_gflops(seed_steps: int, wall_s: float, env_only_per_s: float, rows: int, flops_row):
+    """GFLOP/s of the gradient steps alone: the timed episodes' wall-clock less their
+    environment steps at the warm-up episode's env-only rate, against XLA's flop count of
+    `seed_steps` gradient steps of `rows` batch rows. None where the environment steps take
+    all of the wall-clock (a noisy host): there is no update time left to divide by."""
+    update_s = wall_s - seed_steps / env_only_per_s
+    if update_s <= 0.0:
+        return None
+    return seed_steps * rows * flops_row / update_s / 1e9
+
+
 def with_fill(ts, fill: float):
     """Training state whose replay buffers count the first `fill` of their slots as
     filled (writing continues after them): what the gradient steps' sampling touches."""
@@ -147,6 +158,7 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
     wall = time.perf_counter() - t0
     assert int(ts.grad_steps) == episodes * T, "the timed episodes must all take gradient steps"
     seed_steps = cmd.seeds * episodes * T
+    flops_row = update_flops_per_row(trainer.learner, cfg.agent)
     return {
         "setup": setup,
         "seeds": cmd.seeds,
@@ -158,7 +170,10 @@ def bench_setup(setup: str, cmd: TrainBench) -> dict:
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "collisions": int(m["collisions"].sum()),
         "buffer_fill": int(ts.seeds.buffer.size[0]),
-        "update_flops_per_row": update_flops_per_row(trainer.learner, cfg.agent),
+        "update_flops_per_row": flops_row,
+        "update_gflops_per_s": update_gflops(
+            seed_steps, wall, env_only, cfg.agent.batch_size, flops_row
+        ),
     }
 
 
@@ -303,15 +318,19 @@ def run_train_bench(cmd: TrainBench) -> dict:
             rounds = ", beside continuous on the other core (ratio: mean within pairs)"
         print(f"bench train: {cmd.seeds} seeds, buffer {cmd.buffer_size}, cores {pinned}{rounds}")
         hdr = f"{'setup':<11}{'seed-steps/s':>14}{'vs cont.':>10}{'flop/row':>10}{'flop ratio':>12}"
-        print(hdr + f"{'env-only/s':>12}{'compile s':>11}{'peak RSS MB':>13}")
+        print(hdr + f"{'update GFLOP/s':>16}{'env-only/s':>12}{'compile s':>11}{'peak RSS MB':>13}")
 
         def ratio(x):
             return f"{x:.3f}" if x else "-"
+
+        def gflops(x):
+            return f"{x:.1f}" if x else "-"
 
         for r in rows:
             print(
                 f"{r['setup']:<11}{r['seed_steps_per_s']:>14,.0f}{ratio(r['vs_continuous']):>10}"
                 f"{r['update_flops_per_row']:>10,.0f}{ratio(r['flops_vs_continuous']):>12}"
+                f"{gflops(r.get('update_gflops_per_s')):>16}"
                 f"{r['env_only_steps_per_s']:>12,.0f}{r['compile_s']:>11.1f}"
                 f"{r['peak_rss_mb']:>13,.0f}"
             )
