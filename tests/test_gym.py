@@ -113,7 +113,8 @@ def test_truncation_at_max_steps():
 
 def test_steps_equal_the_pure_pieces_with_the_same_keys():
     """The env's packed state and params (`Flat`) change nothing: five steps equal the
-    functional reset/outputs pieces run on the unpacked pytrees with the same keys."""
+    functional reset/outputs pieces run on the unpacked pytrees with the same keys (to
+    float rounding: two programs XLA compiled and fused differently)."""
     import jax
     import jax.numpy as jnp
 
@@ -130,14 +131,15 @@ def test_steps_equal_the_pure_pieces_with_the_same_keys():
         a = rng.uniform(-1, 1, 2).astype(np.float32)
         obs, r, term, trunc, info = e.step(a)
         state, out = outputs(e._key, state, jnp.asarray(a), e.params)
-        np.testing.assert_array_equal(obs, np.asarray(out["obs"]))
-        assert r == float(out["reward"]) and term == bool(out["terminated"])
+        np.testing.assert_allclose(obs, np.asarray(out["obs"]), rtol=1e-5, atol=1e-6)
+        assert r == pytest.approx(float(out["reward"]), abs=1e-6)
+        assert term == bool(out["terminated"])
         assert info["t"] == int(state.t) == int(e.state.t)
     mine_and_ref = zip(
         jax.tree_util.tree_leaves(e.state), jax.tree_util.tree_leaves(state), strict=True
     )
     for mine, ref in mine_and_ref:
-        np.testing.assert_array_equal(np.asarray(mine), np.asarray(ref))
+        np.testing.assert_allclose(np.asarray(mine), np.asarray(ref), rtol=1e-5, atol=1e-5)
 
 
 def test_flat_round_trips_a_pytree_of_mixed_dtypes():
