@@ -1,5 +1,5 @@
-"""Command line: `optdrive reproduce | train | evaluate | render | bench ...` (sim, safety,
-train, checkpoint).
+"""Command line: `optdrive reproduce | report | train | evaluate | render | bench ...` (sim,
+safety, train, checkpoint).
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -261,6 +261,26 @@ class Reproduce:
     train than this source (refused by default: their results would not match)."""
 
 
+@dataclass
+class Report:
+    """Redraw a finished reproduction's claims, figures, report.md and report.html from its
+    results.json alone (an archive without the test traces, after a change to the claims
+    or the report); nothing is measured again."""
+
+    out: tyro.conf.Positional[Path]
+    """The reproduction's folder (holding results.json)."""
+
+
+def report(cmd: Report) -> dict:
+    from optdrive.experiments.report import redraw
+
+    data = redraw(cmd.out)
+    print(f"redrew {cmd.out / 'report.md'} and {cmd.out / 'report.html'}")
+    for c in data["claims"]:
+        print(f"  [{c['verdict']}] {c['claim']}")
+    return data
+
+
 class _Echo:
     """print() to one stream, which the progress view draws on too."""
 
@@ -333,7 +353,9 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
     return f"optdrive {cmd}: interrupted"
 
 
-COMMANDS = ("reproduce", "train", "evaluate", "render", "bench", "archive", "export-pretrained")
+COMMANDS = (
+    "reproduce", "report", "train", "evaluate", "render", "bench", "archive", "export-pretrained",
+)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -367,6 +389,8 @@ def _run(cmd: str, rest: list[str]) -> None:
         reproduce(
             tyro.cli(tyro.conf.OmitArgPrefixes[Reproduce], args=rest, prog="optdrive reproduce")
         )
+    elif cmd == "report":
+        report(tyro.cli(Report, args=rest, prog="optdrive report"))
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
     elif cmd == "export-pretrained":

@@ -201,3 +201,60 @@ def test_a_pair_lost_to_idm_says_by_which_reward_term():
     row = next(r for r in C.claims(d) if "beats IDM" in r["claim"])
     assert row["verdict"] == C.FAILS
     assert "options at 5: -0.010 (speed -0.100, right +0.090)" in row["measured"]
+
+
+def _row(d, name):
+    return dict(zip(NAMES, C.claims(d), strict=True))[name]
+
+
+def test_a_failing_row_says_why_and_a_holding_one_does_not():
+    assert not any("why" in r["measured"] for r in C.claims(data()))
+    d = copy.deepcopy(data())
+    d["training"]["continuous"]["final_scores"] = [0.9555, 0.9545]  # leads hybrid, tighter
+    for s, cost in (("hybrid", 0.05), ("continuous", 0.01)):
+        d["tests"][s]["density"]["cost_speed"] = {"mean": [cost] * 4}
+    row = _row(d, "hybrid_best")
+    assert row["verdict"] == C.FAILS
+    assert "continuous leads hybrid by 0.110" in row["measured"]
+    assert "[1.0, 5.0]: +0.000 (speed -0.040)" in row["measured"]
+    assert "continuous has the smallest spread" in row["measured"]
+
+
+def test_high_density_loss_says_by_which_reward_term():
+    d = copy.deepcopy(data())
+    d["tests"]["options"]["density"]["reward_mean"]["mean"] = [0.9, 0.85, 0.9, 0.9]
+    d["tests"]["options"]["density"]["cost_following"] = {"mean": [0.0] * 4}
+    d["tests"]["hybrid"]["density"]["cost_following"] = {"mean": [0.0, 0.0, 0.1, 0.1]}
+    row = _row(d, "high_density_best")
+    assert row["verdict"] == C.FAILS
+    assert "hybrid against options: -0.115 (following -0.100)" in row["measured"]
+    assert "continuous against options" in row["measured"]
+
+
+def test_a_wall_clock_miss_says_which_phases_carry_it():
+    d = copy.deepcopy(data())
+    d["training"]["hybrid"]["train_wall_s"] = 300.0
+    phases = {"episodes": 60.0, "evaluations": 20.0, "checkpoints": 10.0}
+    d["units"] = {
+        f"train-{s}-g{g}": {"phases_s": {k: v * f for k, v in phases.items()}}
+        for s, f in (("continuous", 1.0), ("options", 1.1), ("combined", 1.2), ("hybrid", 3.0))
+        for g in (0, 1)
+    } | {"test-hybrid": {"unit_wall_s": 5.0}}
+    row = _row(d, "wall_clock")
+    assert row["verdict"] == C.FAILS
+    assert "hybrid: episodes +200%, evaluations +200%, checkpoints +200%" in row["measured"]
+    assert "options: episodes +10%" in row["measured"]
+
+
+def test_a_rough_hybrid_speed_says_where_its_jerk_is():
+    d = copy.deepcopy(data())
+    o = overtaking("steps")
+    t = np.asarray(o["t"])
+    o["d"] = np.where(t > 15.0, 0.7 * (t - 15.0), 0.0).clip(0, 3.6).tolist()  # 0.7 m/s
+    d["tests"]["hybrid"]["overtaking"] = o
+    row = _row(d, "velocity_profiles")
+    assert row["verdict"] == C.FAILS
+    part = row["measured"].split("hybrid ")[-1]
+    inside, outside = (float(x) for x in part.split(" m/s^3")[0].split(" / "))
+    assert inside > 0 and outside > 0  # jumps both before and during its lane change
+    assert "continuous is smoothest" in row["measured"]

@@ -2,8 +2,9 @@
 
 Each check reads the report's data (`report.collect`) and returns one row {claim,
 measured, verdict, test}: `test` says in words what turns the paper's sentence into a
-verdict (the report prints it, so a failing row says why). The thresholds are the
-module's constants; none is tuned to a result.
+verdict; a failing row adds, after "why", the measurements that say why it fails (which
+reward terms, which phases, where the jerk is). The thresholds are the module's
+constants; none is tuned to a result.
 """
 
 from __future__ import annotations
@@ -28,6 +29,9 @@ CENTRED_M = 0.10
 JUMP_MS2 = 0.5
 """A 'discrete jump' of the velocity: the acceleration changes by more than this (m/s^2)
 from one 0.1 s step to the next (a jerk above 5 m/s^3)."""
+LATERAL_MS = 0.1
+"""Moving sideways (a lane change, or the continuous policy's drift): a lateral speed
+above this (m/s); a 3.6 m lane change in 5 s averages 0.7 m/s."""
 
 
 def _row(claim, measured, verdict, test=""):
@@ -78,9 +82,33 @@ def hybrid_best(data):
     text = "; ".join(f"{s} {score[s]:.3f} (spread {spread[s]:.3f})" for s in tr)
     if min(len(t["final_scores"]) for t in tr.values()) < 2:
         return _row(claim, text + " (one seed: no spread)", NOT_MEASURED)
-    ok = max(score, key=score.get) == "hybrid" and min(spread, key=spread.get) == "hybrid"
+    best, tight = max(score, key=score.get), min(spread, key=spread.get)
+    ok = best == "hybrid" and tight == "hybrid"
     test = "hybrid has the highest mean and the smallest max - min over seeds"
-    return _row(claim, "mean reward after 2/3 of training: " + text, HOLDS if ok else FAILS, test)
+    text = "mean reward after 2/3 of training: " + text
+    if not ok:
+        why = []
+        if best != "hybrid":  # by which reward terms, on the tests inside the training range
+            why.append(f"{best} leads hybrid by {score[best] - score['hybrid']:.3f}")
+            te, top = data["tests"], data.get("train_density_max")
+            if best in te and "hybrid" in te and top is not None:
+                dens = np.asarray(te["hybrid"]["density"]["densities"], np.float64)
+                inside = np.flatnonzero(dens <= top)
+                if inside.size:
+                    mine, other = te["hybrid"]["density"], te[best]["density"]
+                    diff = np.mean(
+                        np.asarray(mine["reward_mean"]["mean"], np.float64)[inside]
+                        - np.asarray(other["reward_mean"]["mean"], np.float64)[inside]
+                    )
+                    why.append(
+                        f"the selected hybrid policy against the selected {best} at the test "
+                        f"densities inside the training range {dens[inside].tolist()}: "
+                        f"{diff:+.3f} ({_cost_gap(mine, other, inside)})"
+                    )
+        if tight != "hybrid":
+            why.append(f"{tight} has the smallest spread")
+        text += "; why: " + "; ".join(why)
+    return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def convergence(data):
@@ -107,13 +135,19 @@ def convergence(data):
 LOSSES_SHOWN = 4  # the worst losing pairs the row details (a short run may lose many)
 
 
-def _cost_gap(mine: dict, idm: dict, i: int) -> str:
-    """Where a policy's reward at density index i goes against IDM/MOBIL's: the terms of
-    rollout.metrics.reward_costs that differ by 0.005 or more, largest first."""
+def _cost_gap(mine: dict, other: dict, i) -> str:
+    """Where a policy's reward at density index (or indices) i goes against another
+    driver's: the terms of rollout.metrics.reward_costs whose means (over i) differ by
+    0.005 or more, largest first; a positive number is reward the policy gains."""
     diffs = []
     for k in COSTS:
-        if k in mine and k in idm:
-            diffs.append((mine[k]["mean"][i] - idm[k]["mean"][i], k.removeprefix("cost_")))
+        if k in mine and k in other:
+            gap = np.mean(np.asarray(mine[k]["mean"], np.float64)[i]) - np.mean(
+                np.asarray(other[k]["mean"], np.float64)[i]
+            )
+            diffs.append((float(gap), k.removeprefix("cost_")))
+    if not diffs:
+        return "no reward terms recorded"
     big = sorted((x for x in diffs if abs(x[0]) >= 0.005), key=lambda x: -abs(x[0]))
     return ", ".join(f"{name} {-x:+.3f}" for x, name in big) or "no term differs by 0.005"
 
@@ -224,7 +258,17 @@ def high_density_best(data):
         return _row(claim, "no test density above the training range", NOT_MEASURED, test)
     score = {s: float(_density_means(data, s, "reward_mean")[1][sel].mean()) for s in need}
     text = "; ".join(f"{s} {score[s]:.3f}" for s in sorted(score)) + f" at {dens[sel].tolist()}"
-    ok = min(score["continuous"], score["hybrid"]) > max(score["options"], score["combined"])
+    rival = max(("options", "combined"), key=score.get)
+    ok = min(score["continuous"], score["hybrid"]) > score[rival]
+    if not ok:  # which reward terms the losing one gives up against the better option setup
+        te, idx = data["tests"], np.flatnonzero(sel)
+        why = [
+            f"{s} against {rival}: {score[s] - score[rival]:+.3f} "
+            f"({_cost_gap(te[s]['density'], te[rival]['density'], idx)})"
+            for s in ("continuous", "hybrid")
+            if score[s] <= score[rival]
+        ]
+        text += "; why, by reward term: " + "; ".join(why)
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
@@ -238,7 +282,36 @@ def wall_clock(data):
     text = "; ".join(f"{s} {slow[s]:+.0%}" for s in SLOWDOWN) + " (training wall-clock)"
     ok = all(abs(slow[s] - SLOWDOWN[s]) <= SLOWDOWN_TOL for s in SLOWDOWN)
     test = f"each slowdown within {SLOWDOWN_TOL:.0%} of the paper's"
+    phases = _setup_phases(data.get("units", {}))
+    if not ok and "continuous" in phases:  # which phases of the units carry the slowdown
+        base_p = phases["continuous"]
+        why = []
+        for s in SLOWDOWN:
+            if s in phases:
+                parts = [
+                    f"{k} {phases[s][k] / base_p[k] - 1:+.0%}"
+                    for k in ("episodes", "evaluations", "checkpoints")
+                    if base_p.get(k) and k in phases[s]
+                ]
+                why.append(f"{s}: " + ", ".join(parts))
+        if why:
+            text += "; why, by phase (summed over the setup's units) against continuous: "
+            text += "; ".join(why)
     return _row(claim, text, HOLDS if ok else FAILS, test)
+
+
+def _setup_phases(units: dict) -> dict:
+    """{setup: {phase: seconds summed over its training units}} from the report's units
+    ('train-<setup>' or 'train-<setup>-g<k>', those that recorded their phases)."""
+    out: dict = {}
+    for name, u in units.items():
+        if not name.startswith("train-") or "phases_s" not in u:
+            continue
+        setup = name.removeprefix("train-").split("-g")[0]
+        for k, v in u["phases_s"].items():
+            out.setdefault(setup, {}).setdefault(k, 0.0)
+            out[setup][k] += float(v)
+    return out
 
 
 def option_setups_centred(data):
@@ -277,20 +350,39 @@ def velocity_profiles(data):
     te, tr = data["tests"], data["training"]
     if not {"hybrid", "options", "combined"} <= set(tr):
         return _row(claim, "needs the hybrid, options and combined setups", NOT_MEASURED)
-    rms, jumps = {}, {}
+    rms, jumps, split = {}, {}, {}
     for s in tr:
-        v = np.asarray(te[s]["overtaking"]["v"], np.float64)
-        t = np.asarray(te[s]["overtaking"]["t"], np.float64)
+        o = te[s]["overtaking"]
+        v = np.asarray(o["v"], np.float64)
+        t = np.asarray(o["t"], np.float64)
         dt = float(np.median(np.diff(t))) if t.size > 1 else 0.1
         da = np.diff(v, 2) / dt  # change of the acceleration per step (m/s^2)
-        rms[s] = float(np.sqrt(np.mean((da / dt) ** 2))) if da.size else float("nan")
+        jerk = da / dt
+        rms[s] = float(np.sqrt(np.mean(jerk**2))) if da.size else float("nan")
         jumps[s] = int((np.abs(da) > JUMP_MS2).sum())
+        # where the jerk is: while the ego moves sideways (a lane change) or not
+        lat = np.abs(np.diff(np.asarray(o["d"], np.float64))) / dt  # (T - 1,) m/s
+        side = np.maximum(lat[:-1], lat[1:]) > LATERAL_MS  # (T - 2,) like da
+        split[s] = [
+            float(np.sqrt(np.mean(jerk[m] ** 2))) if m.any() else 0.0 for m in (side, ~side)
+        ]
+        split[s].append(int((np.abs(da[side]) > JUMP_MS2).sum()))
     text = "; ".join(f"{s}: RMS jerk {rms[s]:.2f} m/s^3, {jumps[s]} jumps" for s in tr)
-    ok = min(rms, key=rms.get) == "hybrid" and jumps["options"] > 0 and jumps["combined"] > 0
+    smoothest = min(rms, key=rms.get)
+    ok = smoothest == "hybrid" and jumps["options"] > 0 and jumps["combined"] > 0
     test = (
         "hybrid has the lowest RMS jerk of the speed; options and combined each at least one "
         f"step where the acceleration changes by > {JUMP_MS2} m/s^2"
     )
+    if not ok:
+        why = [
+            f"{s} {a:.2f} / {b:.2f} m/s^3 ({n} of its jumps moving sideways)"
+            for s, (a, b, n) in split.items()
+        ]
+        text += (
+            f"; why: {smoothest} is smoothest; RMS jerk while the ego moves sideways faster "
+            f"than {LATERAL_MS} m/s / otherwise: " + "; ".join(why)
+        )
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 

@@ -167,7 +167,6 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
     data["train_density_max"] = float(sw.train.env.density_max)
-    data["claims"] = claims(data)  # this run's policies only: shipped ones are apart
     data["shipped"] = {}
     for s in sw.shipped:
         r = results[Unit("shipped", s).name]
@@ -568,8 +567,6 @@ def sweep_span(out: Path) -> float:
 def write_report(
     out: Path, sw: Sweep, results: dict, invocation_wall_s: float, executor: str
 ) -> dict:
-    from optdrive.train.checkpoint import atomic_write_text
-
     data = collect(out, sw, results)
     data |= {"machine": machine(), "executor": executor, "invocation_wall_s": invocation_wall_s}
     data["sweep_wall_s"] = sweep_span(out)
@@ -579,6 +576,34 @@ def write_report(
         | ({"phases_s": v["summary"]["phases_s"]} if "phases_s" in v.get("summary", {}) else {})
         for k, v in results.items()
     }
+    return _render(out, data)
+
+
+def _nan(x):
+    """The inverse of _finite for numbers: None (a NaN written as JSON null) reads as NaN."""
+    if isinstance(x, dict):
+        return {k: _nan(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan(v) for v in x]
+    return float("nan") if x is None else x
+
+
+def redraw(out: Path) -> dict:
+    """Redraw the claims, the figures, report.md and report.html of a finished sweep from
+    its results.json alone, e.g. an archive without the test traces, after a change to the
+    claims or the report. Nothing is measured again: every other number of results.json
+    is kept as it is (the machine and wall-clock of the run that measured them)."""
+    path = Path(out) / "results.json"
+    if not path.exists():
+        raise ValueError(f"{out}: no results.json to redraw the report from")
+    return _render(Path(out), _nan(json.loads(path.read_text())))
+
+
+def _render(out: Path, data: dict) -> dict:
+    """Judge the claims, draw the figures, write results.json, report.md, report.html."""
+    from optdrive.train.checkpoint import atomic_write_text
+
+    data["claims"] = claims(data)  # this run's policies only: shipped ones are apart
     data["figures"] = figures(out, data)
     data = _finite(data)
     bl = blocks(data)
