@@ -7,6 +7,7 @@ import pytest
 from optdrive.experiments.diagnose import (
     REASONS,
     _FirstChoice,
+    _LaneLeftAt,
     _runner,
     _summary,
     lane_change_reasons,
@@ -113,3 +114,37 @@ def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
     assert q["episodes"] == [0, 1, 2, 3]
     assert np.asarray(q["q"]).shape == (4, 2, 4)
     assert np.isfinite(np.asarray(q["q"])).all()
+
+
+@pytest.mark.parametrize("setup", ["combined", "hybrid"])  # several lane-left choices; mu
+def test_lane_left_at_forces_a_lane_left_choice_at_its_step_only(setup):
+    """At step t_force the policy takes the learner's best open choice whose lateral part
+    is lane_left (hybrid: with the greedy speed parameter); at any other step, or with
+    t_force = -1, exactly the greedy action."""
+    from optdrive.agents.config import AgentConfig
+    from optdrive.agents.policy import GreedyPolicy
+    from optdrive.agents.registry import make_learner
+    from optdrive.options.modes import get_mode
+
+    he = HierarchicalEnv(OT, setup)
+    lrn = make_learner(setup, AgentConfig(), OT.obs_size)
+    ls = lrn.init(jax.random.PRNGKey(3))
+    params = OT.default_params
+    obs, hs = he.reset(jax.random.PRNGKey(0), params)
+    names = get_mode(setup).choice_names
+    is_ll = jax.numpy.asarray([n.endswith("lane_left") for n in names])
+    assert bool((hs.mask & is_ll).any())  # open at the benchmark's start
+    key, pol, greedy = jax.random.PRNGKey(1), _LaneLeftAt(lrn), GreedyPolicy(lrn)
+    g = greedy.act(key, hs, obs, ls, params)
+    forced = pol.act(key, hs, obs, (ls, 0, is_ll), params)
+    f_disc = forced[1] if setup == "hybrid" else forced
+    assert names[int(f_disc)].endswith("lane_left") and bool(hs.mask[int(f_disc)])
+    q = np.asarray(lrn.choice_values(ls, obs))
+    open_ll = np.flatnonzero(np.asarray(hs.mask & is_ll))
+    assert int(f_disc) == open_ll[np.argmax(q[open_ll])]
+    for t_force in (-1, 7):
+        a = pol.act(key, hs, obs, (ls, t_force, is_ll), params)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(g), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    if setup == "hybrid":  # the speed parameter stays the greedy one
+        np.testing.assert_array_equal(np.asarray(forced[0]), np.asarray(g[0]))

@@ -24,6 +24,14 @@
    the overtaking benchmark's start state at every evaluated episode (params/ep*.npz),
    and the final policy against the IDM/MOBIL ego on the run's own training traffic and
    on the overtaking benchmark.
+5. With `--runs`: the critic against Monte-Carlo returns of its greedy policy.
+6. With `--pretrained SETUP ...` (the shipped policies) at `--blocked-densities`: in the
+   states where the ego is blocked in the right lane (a slower leader ahead) and a
+   lane change to the left is open, how often the greedy policy takes it, and whether
+   it should: at the first such state of each episode after `--blocked-after` steps,
+   Q(lane left) - Q(greedy choice) against the Monte-Carlo return of "lane left there,
+   then greedy" minus that of the greedy policy itself (the same episode up to that
+   state, gamma-discounted over `--steps` steps after it).
 """
 
 from __future__ import annotations
@@ -43,7 +51,7 @@ from optdrive.agents.policy import LearnerPolicy
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts
-from optdrive.rollout.metrics import episode_metrics
+from optdrive.rollout.metrics import episode_metrics, lane_change_steps, reward_costs
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
@@ -396,8 +404,16 @@ class Diagnose:
     runs: tuple[Path, ...] = ()
     """Training unit folders to read lane changes and Q-values from (section 4)."""
     runs_only: bool = False
-    """Measure the training runs only (sections 4 and 5), not the scripted drivers,
-    availability and traffic (sections 1-3, which do not depend on the runs)."""
+    """Measure the training runs and shipped policies only (sections 4-6), not the scripted
+    drivers, availability and traffic (sections 1-3, which do not depend on them)."""
+    pretrained: tuple[str, ...] = ()
+    """Shipped policies (setups) to measure at blocked states (section 6)."""
+    blocked_densities: tuple[float, ...] = (8.0,)
+    """Densities (vehicles / km / lane) of section 6."""
+    blocked_episodes: int = 32
+    """Episodes per density in section 6 (each gives at most one forced state)."""
+    blocked_after: int = 300
+    """Section 6 forces the lane change at the first qualifying state after this step."""
 
 
 def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256) -> dict:
@@ -423,6 +439,137 @@ def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256
     }
 
 
+class _LaneLeftAt(LearnerPolicy):
+    """A learner's greedy policy, except at step `t_force` of the episode, where it takes
+    its best open lane-left choice (policy params: (learner state, t_force, is_ll (n,)
+    bool: the choices whose lateral part is lane_left)); t_force = -1: greedy throughout."""
+
+    def act(self, key, hs, obs, params, env_params):
+        ls, t_force, is_ll = params
+        a_cont, a_disc = self.learner.greedy(ls, obs, hs.mask)
+        f_cont, f_disc = self.learner.greedy(ls, obs, hs.mask & is_ll)
+        force = (hs.sim.t == t_force) & jnp.any(hs.mask & is_ll)
+        return self.learner.master(
+            jnp.where(force, f_cont, a_cont), jnp.where(force, f_disc, a_disc)
+        )
+
+
+def blocked_lane_left(
+    run,
+    density: float,
+    episodes: int,
+    after: int,
+    steps: int,
+    key,
+    window: int = 2000,
+    left_free: bool = False,
+) -> dict:
+    """Section 6 for one loaded seed of `run` at `density` (see the module docstring).
+
+    A qualifying state: the ego's centre in the right lane (0), a leader in it within
+    BLOCK_GAP slower than the limit by more than BLOCK_DV, a lane-left choice open and no
+    lane change running; with `left_free`, also no such leader in the lane to the left
+    (where overtaking can pay). Each episode runs after + window + steps steps; its
+    forced state is its first qualifying one in [after, after + window)."""
+    from optdrive.options.modes import get_mode
+
+    lrn, gamma = run.learner, run.config.agent.gamma
+    he = run.env("random", density=density)
+    params = he.default_params
+    road = he.env.road
+    names = get_mode(run.config.setup).choice_names
+    is_ll = jnp.asarray([n.endswith("lane_left") for n in names])
+    ls = run.seed_params()
+    total = after + window + steps
+    policy = _LaneLeftAt(lrn)
+
+    def probe(hs, p):
+        obs = he.env.observe(hs.sim, p)
+        q = lrn.choice_values(ls, obs)
+        _, greedy = lrn.greedy(ls, obs, hs.mask)
+        _, ll = lrn.greedy(ls, obs, hs.mask & is_ll)
+        changing = jnp.any((hs.active == LL) | (hs.active == LR))
+        in_right = road.lane_of(hs.sim.d[0]) == 0
+        qual = in_right & _blocked(road, hs.sim, 0, p) & jnp.any(hs.mask & is_ll) & ~changing
+        if left_free:
+            qual &= ~_blocked(road, hs.sim, 1, p)
+        gap0, v0 = _leader(road, hs.sim, 0)
+        gap1, v1 = _leader(road, hs.sim, 1)
+        return {
+            "qualifies": qual,
+            "greedy_ll": is_ll[greedy],
+            "q_gap": q[ll] - q[greedy],
+            "decision": jnp.sum(hs.mask) > 1,
+            "traffic": jnp.stack([hs.sim.v[0], v0, gap0, v1, gap1]),
+        }
+
+    def one(k, t_force):
+        return rollout(
+            he, policy, k, total, params=params, policy_params=(ls, t_force, is_ll), probe=probe
+        )
+
+    fn = jax.jit(jax.vmap(one))
+    keys = jax.random.split(key, episodes)
+    g = jax.device_get(fn(keys, jnp.full(episodes, -1, jnp.int32)))  # greedy throughout
+    qual = np.asarray(g.probe["qualifies"], bool)  # (E, T)
+    t = np.arange(total)
+    in_window = qual & (t >= after) & (t < after + window)
+    has = in_window.any(1)
+    t_force = np.where(has, in_window.argmax(1), -1).astype(np.int32)
+    f = jax.device_get(fn(keys, jnp.asarray(t_force)))
+    gg, gf = returns_to_go(g.reward, gamma), returns_to_go(f.reward, gamma)
+    e = np.flatnonzero(has)
+    tf = t_force[e]
+    greedy_ll = np.asarray(g.probe["greedy_ll"], bool)
+    q_gap = np.asarray(g.probe["q_gap"], np.float64)
+    alive = np.asarray(g.alive, bool)
+    counted = qual & alive
+    mc = gf[e, tf] - gg[e, tf]
+    q_at = q_gap[e, tf]
+    already = greedy_ll[e, tf]  # greedy takes lane left there itself: no difference
+    traffic = np.asarray(g.probe["traffic"], np.float64)[e, tf]  # (F, 5)
+
+    def window_metrics(tr):
+        """Over the `steps` steps from each forced state: the reward split by term, mean
+        speed, right-lane share and completed lane changes."""
+        tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[e], tr)
+        w = (t[None] >= tf[:, None]) & (t[None] < tf[:, None] + steps) & np.asarray(tr.alive)
+        tr = tr.replace(alive=w)
+        costs = {k: np.asarray(v) for k, v in reward_costs(tr, road, params).items()}
+        n = np.maximum(w.sum(-1), 1)
+        lc = lane_change_steps(tr.d, w, np.asarray(tr.first), road, he.env.config.dt)
+        return costs | {
+            "reward_mean": (np.asarray(tr.reward) * w).sum(-1) / n,
+            "speed_mean": (np.asarray(tr.v) * w).sum(-1) / n,
+            "right_lane_share": ((np.asarray(road.lane_of(tr.d)) == 0) & w).sum(-1) / n,
+            "lane_changes": (np.asarray(lc["completed"]) & w).sum(-1),
+        }
+
+    wg, wf = window_metrics(g), window_metrics(f)
+    return {
+        "setup": run.config.setup,
+        "density": density,
+        "left_free": left_free,
+        "episodes": episodes,
+        "qualifying_share_of_decisions": float(
+            counted.sum() / max((np.asarray(g.probe["decision"], bool) & alive).sum(), 1)
+        ),
+        "greedy_takes_lane_left": float(greedy_ll[counted].mean()) if counted.any() else None,
+        "forced_states": int(e.size),
+        "greedy_takes_it_at_forced": int(already.sum()),
+        "q_minus_greedy": [float(x) for x in q_at],
+        "mc_minus_greedy": [float(x) for x in mc],
+        "traffic_at_forced": {
+            k: traffic[:, i].tolist()
+            for i, k in enumerate(("v_ego", "lead_v", "lead_gap", "left_lead_v", "left_lead_gap"))
+        },
+        "window_greedy": {k: v.tolist() for k, v in wg.items()},
+        "window_forced": {k: v.tolist() for k, v in wf.items()},
+        "forced_collisions": int(np.asarray(f.collision).sum()),
+        "greedy_collisions": int(np.asarray(g.collision).sum()),
+    }
+
+
 def _run_section(r: Path) -> dict:
     return {
         "lane_changes": lane_changes_in_training(r),
@@ -444,6 +591,24 @@ def run(cfg: Diagnose) -> dict:
         )
 
     result = {"config": {k: plain(v) for k, v in vars(cfg).items()}}
+    if cfg.pretrained:
+        from optdrive.train.pretrained import load_pretrained
+
+        k_blocked = jax.random.fold_in(key, 6)
+        result["blocked"] = [
+            blocked_lane_left(
+                load_pretrained(s),
+                x,
+                cfg.blocked_episodes,
+                cfg.blocked_after,
+                cfg.steps,
+                k_blocked,
+                left_free=free,
+            )  # fmt: skip
+            for s in cfg.pretrained
+            for x in cfg.blocked_densities
+            for free in (False, True)
+        ]
     if cfg.runs_only:
         result["runs"] = {str(r): _run_section(r) for r in cfg.runs}
         return result
@@ -554,7 +719,53 @@ def write_markdown(res: dict, path: Path) -> None:
         ln += _scripted_markdown(res)
     for r, e in res.get("runs", {}).items():
         ln += _run_markdown(r, e)
+    if res.get("blocked"):
+        ln += blocked_markdown(res["blocked"], res["config"]["steps"])
     path.write_text("\n".join(ln) + "\n")
+
+
+def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
+    """Section 6: the shipped policies at blocked states, forced lane left against greedy."""
+    ln = ["", "## 6. Blocked in the right lane: lane left there, or the greedy choice", ""]
+    ln += [
+        "Per shipped policy and density: qualifying states (ego in the right lane behind a "
+        f"leader within {BLOCK_GAP:g} m driving more than {BLOCK_DV:g} m/s below the limit, a "
+        "lane-left choice open, no lane change running; *left free*: no such leader in the "
+        "left lane either) as a share of all decision states, and how often the greedy "
+        "policy takes lane left in them. At the first qualifying state of each episode "
+        "(forced): Q(lane left) - Q(greedy choice); the Monte-Carlo return of lane left "
+        "there, then greedy, minus the greedy policy's own (gamma-discounted); and over the "
+        f"next {steps} steps undiscounted, forced minus greedy: reward per step and the "
+        "reward terms that differ most (+: reward gained), mean speed (m/s). Means over the "
+        "forced states; in brackets the share of them where the difference is > 0.",
+        "",
+        "| policy @ density | left free | qualifying | greedy takes lane left | forced | "
+        "Q gap | discounted return gap | reward / step gap | by term | speed gap |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        q, mc = np.asarray(r["q_minus_greedy"]), np.asarray(r["mc_minus_greedy"])
+        wf, wg = r["window_forced"], r["window_greedy"]
+
+        def gap(k, wf=wf, wg=wg):
+            return np.asarray(wf[k], np.float64) - np.asarray(wg[k], np.float64)
+
+        rew = gap("reward_mean")
+        terms = sorted(
+            ((-gap(k).mean(), k.removeprefix("cost_")) for k in wf if k.startswith("cost_")),
+            key=lambda x: -abs(x[0]),
+        )
+        by = ", ".join(f"{k} {x:+.3f}" for x, k in terms[:3])
+        n = max(len(mc), 1)
+        g_ll = r["greedy_takes_lane_left"]
+        ln.append(
+            f"| {r['setup']} @ {r['density']:g} | {'yes' if r['left_free'] else 'no'} | "
+            f"{_pct(r['qualifying_share_of_decisions'])} | {_pct(g_ll)} | "
+            f"{r['forced_states']} | {q.mean():+.2f} | {mc.mean():+.2f} "
+            f"({_pct((mc > 0).sum() / n)}) | {rew.mean():+.4f} ({_pct((rew > 0).sum() / n)}) | "
+            f"{by} | {gap('speed_mean').mean():+.2f} |"
+        )
+    return ln
 
 
 def _scripted_markdown(res: dict) -> list[str]:
