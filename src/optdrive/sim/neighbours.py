@@ -110,7 +110,9 @@ def _finish(state, lead_idx, lead_gap, foll_idx, foll_gap) -> LaneNeighbours:
 def sort_order(state: SimState):
     """Rank (N,) of each vehicle in the (s, index) order, and the order (N,) itself.
 
-    Ranks come from one pairwise comparison pass (cheaper than a sort on CPU at N ~ 50).
+    Ranks come from one pairwise comparison pass (cheaper than a sort on CPU at N ~ 50),
+    counted by a dot with ones (exact: integers <= N): XLA:CPU rewrites the same count as
+    a sum into a slow reduce-window (a 5 % slower env step, measured side by side).
     """
     n = state.n
     idx = jnp.arange(n)
@@ -118,7 +120,7 @@ def sort_order(state: SimState):
     before = (s[None, :] < s[:, None]) | (
         (s[None, :] == s[:, None]) & (idx[None, :] < idx[:, None])
     )
-    rank = jnp.sum(before, axis=1, dtype=jnp.int32)
+    rank = jnp.dot(before.astype(jnp.float32), jnp.ones(n, jnp.float32)).astype(jnp.int32)
     order = jnp.zeros(n, jnp.int32).at[rank].set(idx.astype(jnp.int32))
     return rank, order
 
