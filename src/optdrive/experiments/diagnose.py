@@ -51,10 +51,11 @@ from optdrive.agents.policy import LearnerPolicy
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts
-from optdrive.rollout.metrics import episode_metrics, lane_change_steps, reward_costs
+from optdrive.rollout.metrics import COSTS, episode_metrics, lane_change_steps, reward_costs
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
+from optdrive.sim.reward import PENALTIES, penalties, penalty_weights
 from optdrive.sim.state import IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
 BLOCK_GAP = 80.0
@@ -538,12 +539,26 @@ def blocked_lane_left(
         costs = {k: np.asarray(v) for k, v in reward_costs(tr, road, params).items()}
         n = np.maximum(w.sum(-1), 1)
         lc = lane_change_steps(tr.d, w, np.asarray(tr.first), road, he.env.config.dt)
-        return costs | {
-            "reward_mean": (np.asarray(tr.reward) * w).sum(-1) / n,
-            "speed_mean": (np.asarray(tr.v) * w).sum(-1) / n,
-            "right_lane_share": ((np.asarray(road.lane_of(tr.d)) == 0) & w).sum(-1) / n,
-            "lane_changes": (np.asarray(lc["completed"]) & w).sum(-1),
+        # the same terms gamma-discounted from the forced state (what the learner weighs):
+        # sum_k gamma^k w_i p_i / sum(w) over the window, collisions as -2 per step
+        disc = np.where(w, gamma ** np.maximum(t[None] - tf[:, None], 0), 0.0)
+        ok = disc * ~np.asarray(tr.collision, bool)
+        pen = penalties(road, params, np.asarray(tr.v), np.asarray(tr.d), np.asarray(tr.gap))
+        share = penalty_weights(params)
+        discounted = {
+            f"discounted_{c}": (ok * float(share[k]) * np.asarray(pen[k])).sum(-1)
+            for c, k in zip(COSTS[:4], PENALTIES, strict=True)
         }
+        return (
+            costs
+            | discounted
+            | {
+                "reward_mean": (np.asarray(tr.reward) * w).sum(-1) / n,
+                "speed_mean": (np.asarray(tr.v) * w).sum(-1) / n,
+                "right_lane_share": ((np.asarray(road.lane_of(tr.d)) == 0) & w).sum(-1) / n,
+                "lane_changes": (np.asarray(lc["completed"]) & w).sum(-1),
+            }
+        )
 
     wg, wf = window_metrics(g), window_metrics(f)
     return {
@@ -736,12 +751,15 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
         "(forced): Q(lane left) - Q(greedy choice); the Monte-Carlo return of lane left "
         "there, then greedy, minus the greedy policy's own (gamma-discounted); and over the "
         f"next {steps} steps undiscounted, forced minus greedy: reward per step and the "
-        "reward terms that differ most (+: reward gained), mean speed (m/s). Means over the "
-        "forced states; in brackets the share of them where the difference is > 0.",
+        "reward terms that differ most (+: reward gained), mean speed (m/s); last, the same "
+        "terms gamma-discounted from the forced state (their sum is the discounted return "
+        "gap over the window). Means over the forced states; in brackets the share of them "
+        "where the difference is > 0.",
         "",
         "| policy @ density | left free | qualifying | greedy takes lane left | forced | "
-        "Q gap | discounted return gap | reward / step gap | by term | speed gap |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Q gap | discounted return gap | reward / step gap | by term | speed gap | "
+        "discounted, by term |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         q, mc = np.asarray(r["q_minus_greedy"]), np.asarray(r["mc_minus_greedy"])
@@ -756,6 +774,15 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
             key=lambda x: -abs(x[0]),
         )
         by = ", ".join(f"{k} {x:+.3f}" for x, k in terms[:3])
+        dterms = sorted(
+            (
+                (-gap(k).mean(), k.removeprefix("discounted_cost_"))
+                for k in wf
+                if k.startswith("discounted_cost_")
+            ),
+            key=lambda x: -abs(x[0]),
+        )
+        dby = ", ".join(f"{k} {x:+.2f}" for x, k in dterms[:3])
         n = max(len(mc), 1)
         g_ll = r["greedy_takes_lane_left"]
         ln.append(
@@ -763,7 +790,7 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
             f"{_pct(r['qualifying_share_of_decisions'])} | {_pct(g_ll)} | "
             f"{r['forced_states']} | {q.mean():+.2f} | {mc.mean():+.2f} "
             f"({_pct((mc > 0).sum() / n)}) | {rew.mean():+.4f} ({_pct((rew > 0).sum() / n)}) | "
-            f"{by} | {gap('speed_mean').mean():+.2f} |"
+            f"{by} | {gap('speed_mean').mean():+.2f} | {dby} |"
         )
     return ln
 
