@@ -540,7 +540,7 @@ def blocked_lane_left(
         n = np.maximum(w.sum(-1), 1)
         lc = lane_change_steps(tr.d, w, np.asarray(tr.first), road, he.env.config.dt)
         # the same terms gamma-discounted from the forced state (what the learner weighs):
-        # sum_k gamma^k w_i p_i / sum(w) over the window, collisions as -2 per step
+        # sum_k gamma^k w_i p_i / sum(w) over the window, on steps without a collision
         disc = np.where(w, gamma ** np.maximum(t[None] - tf[:, None], 0), 0.0)
         ok = disc * ~np.asarray(tr.collision, bool)
         pen = penalties(road, params, np.asarray(tr.v), np.asarray(tr.d), np.asarray(tr.gap))
@@ -619,7 +619,7 @@ def run(cfg: Diagnose) -> dict:
                 cfg.steps,
                 k_blocked,
                 left_free=free,
-            )  # fmt: skip
+            )
             for s in cfg.pretrained
             for x in cfg.blocked_densities
             for free in (False, True)
@@ -768,21 +768,14 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
         def gap(k, wf=wf, wg=wg):
             return np.asarray(wf[k], np.float64) - np.asarray(wg[k], np.float64)
 
+        def largest(prefix, digits, gap=gap, wf=wf):
+            """The three reward terms (keys `prefix`*) differing most: reward gained."""
+            terms = [(-gap(k).mean(), k.removeprefix(prefix)) for k in wf if k.startswith(prefix)]
+            terms.sort(key=lambda x: -abs(x[0]))
+            return ", ".join(f"{k} {x:+.{digits}f}" for x, k in terms[:3])
+
         rew = gap("reward_mean")
-        terms = sorted(
-            ((-gap(k).mean(), k.removeprefix("cost_")) for k in wf if k.startswith("cost_")),
-            key=lambda x: -abs(x[0]),
-        )
-        by = ", ".join(f"{k} {x:+.3f}" for x, k in terms[:3])
-        dterms = sorted(
-            (
-                (-gap(k).mean(), k.removeprefix("discounted_cost_"))
-                for k in wf
-                if k.startswith("discounted_cost_")
-            ),
-            key=lambda x: -abs(x[0]),
-        )
-        dby = ", ".join(f"{k} {x:+.2f}" for x, k in dterms[:3])
+        by, dby = largest("cost_", 3), largest("discounted_cost_", 2)
         n = max(len(mc), 1)
         g_ll = r["greedy_takes_lane_left"]
         ln.append(
