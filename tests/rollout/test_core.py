@@ -89,11 +89,13 @@ def test_batched_rollouts_probe_and_a_policy_of_another_mode():
 
 
 @pytest.mark.slow  # compiles rollouts of its own shapes (or runs op by op)
-def test_reward_costs_recompose_the_reward_of_a_rollout():
-    """1 - the sum of the costs, recomputed from the traces (v, d, gap), is each episode's
-    reward_mean: the traces hold what the reward saw."""
+@pytest.mark.parametrize("rule", [0.0, 1.0])
+def test_reward_costs_recompose_the_reward_of_a_rollout(rule):
+    """1 - the sum of the costs, recomputed from the traces (v, d, gap, right_open), is
+    each episode's reward_mean under either keep-right rule: the traces hold what the
+    reward saw."""
     he = HierarchicalEnv(ENV, "combined")
-    params = ENV.default_params
+    params = ENV.default_params.replace(keep_right_rule=rule)
     tr = jax.jit(lambda k: rollouts(he, RandomPolicy("combined"), k, 60, 3, params=params))(
         jax.random.PRNGKey(4)
     )

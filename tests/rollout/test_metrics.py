@@ -32,6 +32,7 @@ def traj(d, **kw) -> Trajectory:
         "v": np.full(shape, 20.0),
         "d": d,
         "gap": np.full(shape, 150.0),
+        "right_open": np.ones(shape, bool),
         "lon": -np.ones(shape, int),
         "lat": -np.ones(shape, int),
         "reasons": np.zeros(shape + (2,), int),

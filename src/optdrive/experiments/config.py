@@ -237,10 +237,17 @@ class Overrides:
     shipped: bool | None = None
     """Also drive the package's shipped policies of these setups on the same tests, reported
     apart (default: yes at the quick budget, no at the others)."""
+    keep_right_rule: float | None = None
+    """Shape of the reward's keep-right penalty in training and every test (IDM/MOBIL
+    scored alike): 0 from the position alone, 1 "keep right unless overtaking"
+    (EnvParams.keep_right_rule; default: the budget's)."""
 
     def apply(self, sweep: Sweep) -> Sweep:
         given = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
         train = {k: given.pop(k) for k in TRAIN_FIELDS if k in given}
+        env = {k: given.pop(k) for k in ENV_FIELDS if k in given}
+        if env:
+            train["env"] = sweep.train.env.replace(**env)
         setups = given.get("setups", sweep.setups)
         if "shipped" in given:
             given["shipped"] = shipped_setups(setups) if given["shipped"] else ()
@@ -250,3 +257,4 @@ class Overrides:
 
 
 TRAIN_FIELDS = ("seeds", "episodes", "episode_steps", "eval_every", "traffic")  # Sweep.train
+ENV_FIELDS = ("keep_right_rule",)  # Sweep.train.env

@@ -51,11 +51,17 @@ from optdrive.agents.policy import LearnerPolicy
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts
-from optdrive.rollout.metrics import COSTS, episode_metrics, lane_change_steps, reward_costs
+from optdrive.rollout.metrics import (
+    COSTS,
+    episode_metrics,
+    lane_change_steps,
+    reward_costs,
+    trace_penalties,
+)
 from optdrive.sim import EnvParams, SimConfig
 from optdrive.sim.config import max_vehicles_for_density, traffic_mix
 from optdrive.sim.env import Env
-from optdrive.sim.reward import PENALTIES, penalties, penalty_weights
+from optdrive.sim.reward import PENALTIES, penalty_weights
 from optdrive.sim.state import IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
 BLOCK_GAP = 80.0
@@ -543,7 +549,7 @@ def blocked_lane_left(
         # sum_k gamma^k w_i p_i / sum(w) over the window, on steps without a collision
         disc = np.where(w, gamma ** np.maximum(t[None] - tf[:, None], 0), 0.0)
         ok = disc * ~np.asarray(tr.collision, bool)
-        pen = penalties(road, params, np.asarray(tr.v), np.asarray(tr.d), np.asarray(tr.gap))
+        pen = trace_penalties(tr, road, params)
         share = penalty_weights(params)
         discounted = {
             f"discounted_{c}": (ok * float(share[k]) * np.asarray(pen[k])).sum(-1)

@@ -25,7 +25,7 @@ from flax import struct
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout.policy import Policy
 from optdrive.sim.env import select_tree
-from optdrive.sim.reward import ego_headway_gap
+from optdrive.sim.reward import ego_headway_gap, right_lane_open
 from optdrive.sim.state import SimState
 
 BOUND_TOL = 1e-4
@@ -40,9 +40,11 @@ class Trajectory:
     first: the step begins an episode (t = 0, or after a reset); collision: the ego
     collided (counted steps only); terminated, truncated: the episode ended here (counted);
     v (m/s), d (lateral offset, m), gap (bumper gap to the leader overlapping the ego
-    laterally, m; d_max where there is none); lon, lat: the active option ids (-1: none);
-    reasons (..., T, 2): why the options active before the step ended (options.core
-    REASON_NAMES; 0: they continue; always 0 in the continuous mode); overridden: the
+    laterally, m; d_max where there is none); right_open: the lane to the ego's right is
+    open (sim.reward.right_lane_open; the keep-right rule's input); lon, lat: the active
+    option ids (-1: none); reasons (..., T, 2): why the options active before the step
+    ended (options.core REASON_NAMES; 0: they continue; always 0 in the continuous
+    mode); overridden: the
     master's choice was not open; violation: the reference left the safety bounds (by
     more than BOUND_TOL); other_collisions: new collisions between other vehicles;
     states: the SimState after each step (keep_states=True), else None; probe: what
@@ -58,6 +60,7 @@ class Trajectory:
     v: jnp.ndarray
     d: jnp.ndarray
     gap: jnp.ndarray
+    right_open: jnp.ndarray
     lon: jnp.ndarray
     lat: jnp.ndarray
     reasons: jnp.ndarray
@@ -142,6 +145,7 @@ def rollout(
             v=sim.v[0],
             d=sim.d[0],
             gap=ego_headway_gap(road, sim, d_max),
+            right_open=right_lane_open(road, params, sim),
             lon=info["active_options"][0],
             lat=info["active_options"][1],
             reasons=info.get("termination_reason", jnp.zeros(2, jnp.int32)),

@@ -144,18 +144,32 @@ COSTS = ("cost_following", "cost_speed", "cost_centre", "cost_right", "cost_coll
 sim.reward.PENALTIES, then collisions."""
 
 
+def trace_penalties(tr, road, params) -> dict:
+    """The reward's penalties p_f, p_v, p_c, p_r (each (..., T)) of a Trajectory's steps,
+    recomputed from its traces by sim.reward.penalties; params: the EnvParams to score
+    them under (a rollout's own, or another reward shape of the same traffic)."""
+    return penalties(
+        road,
+        params,
+        jnp.asarray(tr.v),
+        jnp.asarray(tr.d),
+        jnp.asarray(tr.gap),
+        jnp.asarray(tr.right_open),
+    )
+
+
 def reward_costs(tr, road, params) -> dict:
     """The mean reward per step of each episode split by what lowers it, each (...,):
     cost_following, cost_speed, cost_centre, cost_right (the mean of w_i p_i / sum(w) over
     the counted steps without a collision) and cost_collision (2 per colliding step: its
     reward is -1), so that reward_mean = 1 - the sum of the costs. The penalties are
-    recomputed from the traces (v, d, gap) by the reward's own function; params: the
+    recomputed from the traces (v, d, gap, right_open) by the reward's own function; params: the
     EnvParams of the rollout (weights, speed limit, headway target)."""
     w = jnp.asarray(tr.alive, bool)
     n = jnp.maximum(jnp.sum(w, -1), 1).astype(jnp.float32)
     hit = w & jnp.asarray(tr.collision, bool)
     ok = (w & ~hit).astype(jnp.float32)
-    p = penalties(road, params, jnp.asarray(tr.v), jnp.asarray(tr.d), jnp.asarray(tr.gap))
+    p = trace_penalties(tr, road, params)
     share = penalty_weights(params)
     terms = zip(COSTS[:4], PENALTIES, strict=True)
     out = {c: jnp.sum(ok * share[k] * p[k], -1) / n for c, k in terms}

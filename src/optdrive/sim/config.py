@@ -182,6 +182,11 @@ class EnvParams:
     w_r: float = 0.35
     headway_target: float = 2.0
     """Following-distance penalty grows below this time headway (s)."""
+    keep_right_rule: float = 0.0
+    """Shape of the keep-right penalty p_R (the paper gives only "not keeping right").
+    0: from the lateral position alone, on every step off the rightmost lane; 1: only
+    where the lane to the right is open (sim.reward.right_lane_open: "keep right unless
+    overtaking"), 0 while the ego passes a vehicle there or drives beside a queue."""
 
 
 def _require(ok: bool, field: str, value, why: str) -> None:
@@ -219,6 +224,7 @@ def validate_params(config: SimConfig, params: EnvParams) -> None:
         ("width_min", lambda v: v > 0, "must be > 0"),
         ("rule_frac_min", lambda v: 0 <= v <= 1, "must lie in [0, 1]"),
         ("rule_frac_max", lambda v: 0 <= v <= 1, "must lie in [0, 1]"),
+        ("keep_right_rule", lambda v: v in (0, 1), "must be 0 (position) or 1 (unless overtaking)"),
     ]
     for name, ok, why in checks:
         if c(name) is not None:
