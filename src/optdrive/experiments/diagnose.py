@@ -555,9 +555,18 @@ def blocked_lane_left(
             f"discounted_{c}": (ok * float(share[k]) * np.asarray(pen[k])).sum(-1)
             for c, k in zip(COSTS[:4], PENALTIES, strict=True)
         }
+        # the same steps scored under the other keep-right rule (the traffic and the
+        # driving are this policy's; only the right-lane term changes)
+        other = params.replace(keep_right_rule=1.0 - params.keep_right_rule)
+        p_other = np.asarray(trace_penalties(tr, road, other)["p_r"])
+        rescored = {
+            "other_rule_cost_right": np.asarray(reward_costs(tr, road, other)["cost_right"]),
+            "other_rule_discounted_cost_right": (ok * float(share["p_r"]) * p_other).sum(-1),
+        }
         return (
             costs
             | discounted
+            | rescored
             | {
                 "reward_mean": (np.asarray(tr.reward) * w).sum(-1) / n,
                 "speed_mean": (np.asarray(tr.v) * w).sum(-1) / n,
@@ -570,6 +579,7 @@ def blocked_lane_left(
     return {
         "setup": run.config.setup,
         "density": density,
+        "keep_right_rule": float(params.keep_right_rule),
         "left_free": left_free,
         "episodes": episodes,
         "qualifying_share_of_decisions": float(
@@ -760,12 +770,15 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
         "reward terms that differ most (+: reward gained), mean speed (m/s); last, the same "
         "terms gamma-discounted from the forced state (their sum is the discounted return "
         "gap over the window). Means over the forced states; in brackets the share of them "
-        "where the difference is > 0.",
+        "where the difference is > 0. *Other rule*: the discounted return gap and the reward "
+        "per step gap of the same steps scored under the other keep-right rule "
+        "(EnvParams.keep_right_rule; only the right-lane term changes, the driving is the "
+        "policy's own).",
         "",
-        "| policy @ density | left free | qualifying | greedy takes lane left | forced | "
-        "Q gap | discounted return gap | reward / step gap | by term | speed gap | "
-        "discounted, by term |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| policy @ density (rule) | left free | qualifying | greedy takes lane left | "
+        "forced | Q gap | discounted return gap | reward / step gap | by term | speed gap | "
+        "discounted, by term | other rule: discounted return gap, reward / step gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         q, mc = np.asarray(r["q_minus_greedy"]), np.asarray(r["mc_minus_greedy"])
@@ -784,12 +797,22 @@ def blocked_markdown(rows: list[dict], steps: int) -> list[str]:
         by, dby = largest("cost_", 3), largest("discounted_cost_", 2)
         n = max(len(mc), 1)
         g_ll = r["greedy_takes_lane_left"]
+        if "other_rule_cost_right" in wf:  # reward = 1 - costs: swap the right-lane cost
+            mc_o = mc + gap("discounted_cost_right") - gap("other_rule_discounted_cost_right")
+            rew_o = rew + gap("cost_right") - gap("other_rule_cost_right")
+            other = (
+                f"{mc_o.mean():+.2f} ({_pct((mc_o > 0).sum() / n)}), "
+                f"{rew_o.mean():+.4f} ({_pct((rew_o > 0).sum() / n)})"
+            )
+        else:  # written before the rule existed
+            other = "-"
         ln.append(
-            f"| {r['setup']} @ {r['density']:g} | {'yes' if r['left_free'] else 'no'} | "
+            f"| {r['setup']} @ {r['density']:g} ({r.get('keep_right_rule', 0.0):g}) | "
+            f"{'yes' if r['left_free'] else 'no'} | "
             f"{_pct(r['qualifying_share_of_decisions'])} | {_pct(g_ll)} | "
             f"{r['forced_states']} | {q.mean():+.2f} | {mc.mean():+.2f} "
             f"({_pct((mc > 0).sum() / n)}) | {rew.mean():+.4f} ({_pct((rew > 0).sum() / n)}) | "
-            f"{by} | {gap('speed_mean').mean():+.2f} | {dby} |"
+            f"{by} | {gap('speed_mean').mean():+.2f} | {dby} | {other} |"
         )
     return ln
 
