@@ -10,6 +10,7 @@ from optdrive.experiments.diagnose import (
     _LaneLeftAt,
     _runner,
     _summary,
+    blocked_markdown,
     lane_change_reasons,
     returns_to_go,
 )
@@ -148,3 +149,44 @@ def test_lane_left_at_forces_a_lane_left_choice_at_its_step_only(setup):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     if setup == "hybrid":  # the speed parameter stays the greedy one
         np.testing.assert_array_equal(np.asarray(forced[0]), np.asarray(g[0]))
+
+
+def _blocked_row(**other):
+    """A section-6 row of two forced states: forced minus greedy is +1 on speed (reward
+    gained) and -2 / -1.5 on the right-lane term (discounted / per step)."""
+    window = {
+        "reward_mean": [0.5, 0.5],
+        "speed_mean": [20.0, 20.0],
+        "cost_speed": [0.2, 0.2],
+        "cost_right": [0.0, 0.0],
+        "discounted_cost_speed": [3.0, 3.0],
+        "discounted_cost_right": [0.0, 0.0],
+        **{k: [0.0, 0.0] for k in other},
+    }
+    forced = {**window, "reward_mean": [0.45, 0.45], "cost_speed": [0.15, 0.15]}
+    forced |= {"cost_right": [0.1, 0.1], "discounted_cost_right": [2.0, 2.0]}
+    forced |= {"discounted_cost_speed": [2.0, 2.0], **{k: [v, v] for k, v in other.items()}}
+    return {
+        "setup": "options",
+        "density": 8.0,
+        "keep_right_rule": 0.0,
+        "left_free": False,
+        "qualifying_share_of_decisions": 0.2,
+        "greedy_takes_lane_left": 0.01,
+        "forced_states": 2,
+        "q_minus_greedy": [-1.0, -1.0],
+        "mc_minus_greedy": [-1.0, -1.0],
+        "window_greedy": window,
+        "window_forced": forced,
+    }
+
+
+def test_blocked_table_rescores_the_right_lane_term_under_the_other_rule():
+    # under the other rule the pass costs 0.5 (discounted) and 0.02 per step instead of
+    # 2 and 0.1: the return gap -1 becomes -1 + 2 - 0.5 = +0.5, the reward gap -0.05 + 0.08
+    row = _blocked_row(other_rule_discounted_cost_right=0.5, other_rule_cost_right=0.02)
+    line = blocked_markdown([row], 1000)[-1]
+    assert line.startswith("| options @ 8 (0) |")
+    assert line.endswith("| +0.50 (100 %), +0.0300 (100 %) |")
+    older = blocked_markdown([_blocked_row()], 1000)[-1]  # written before the rule existed
+    assert older.endswith("| - |")
