@@ -70,10 +70,10 @@ def test_round_trip():
 
 def test_the_keep_right_rule_changes_only_that_field_of_the_training_and_test_env():
     q = budget_sweep("quick")
-    sw = Overrides(keep_right_rule=1.0).apply(q)
-    assert sw.train.env.keep_right_rule == 1.0 and q.train.env.keep_right_rule == 0.0
-    assert sw.train.env.replace(keep_right_rule=0.0) == q.train.env
-    assert sw.train.env_params().keep_right_rule == 1.0  # what the tests drive under
+    sw = Overrides(keep_right_rule=0.0).apply(q)
+    assert sw.train.env.keep_right_rule == 0.0 and q.train.env.keep_right_rule == 1.0
+    assert sw.train.env.replace(keep_right_rule=1.0) == q.train.env
+    assert sw.train.env_params().keep_right_rule == 0.0  # what the tests drive under
     assert Sweep.from_dict(sw.to_dict()) == sw
 
 

@@ -61,7 +61,7 @@ def test_the_rule_zeroes_p_r_only_where_the_right_lane_is_closed():
     v, gap = jnp.full(3, 30.0), jnp.full(3, 150.0)
     d = jnp.array([ROAD.lane_center(1), ROAD.lane_center(1), ROAD.lane_center(2)])
     right_open = jnp.array([True, False, False])
-    literal = penalties(ROAD, P, v, d, gap, right_open)["p_r"]
+    literal = penalties(ROAD, P.replace(keep_right_rule=0.0), v, d, gap, right_open)["p_r"]
     np.testing.assert_allclose(literal, [0.5, 0.5, 1.0], atol=1e-6)  # position alone
     ruled = penalties(ROAD, P.replace(keep_right_rule=1.0), v, d, gap, right_open)["p_r"]
     np.testing.assert_allclose(ruled, [0.5, 0.0, 0.0], atol=1e-6)

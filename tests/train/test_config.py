@@ -41,7 +41,8 @@ def test_a_flat_config_reads_as_the_composed_one():
     sim, env = flat.pop("sim"), flat.pop("env")
     flat |= {"road": sim["road"], "n_vehicles": sim["n_vehicles"]}
     flat |= {"density_min": env["density_min"], "density_max": env["density_max"]}
-    assert TrainConfig.from_dict(flat) == new
+    # written before the keep-right rule too: its reward was the position-only p_R
+    assert TrainConfig.from_dict(flat) == new.replace(env=new.env.replace(keep_right_rule=0.0))
     with pytest.raises(ValueError, match=r"sim: unknown fields \['colour'\]"):
         TrainConfig.from_dict({"sim": {"colour": 1}})
     with pytest.raises(ValueError, match=r"config: unknown fields \['speed'\]"):
@@ -66,3 +67,14 @@ def test_the_stored_sweeps_load():
         d = json.loads(path.read_text())["train"]
         sw = Sweep.from_dict(json.loads(path.read_text()))
         assert sw.train.sim.road == d.get("road", d.get("sim", {}).get("road"))
+
+
+def test_a_config_without_the_keep_right_rule_trained_under_the_position_only_p_r():
+    c = TrainConfig()
+    assert c.env.keep_right_rule == 1.0  # today's default: keep right unless overtaking
+    d = c.to_dict()
+    del d["env"]["keep_right_rule"]
+    assert TrainConfig.from_dict(d).env.keep_right_rule == 0.0
+    assert TrainConfig.from_dict(c.to_dict()) == c
+    for path in STORED:  # every archived run and shipped policy predates the rule
+        assert TrainConfig.from_dict(json.loads(path.read_text())).env.keep_right_rule == 0.0

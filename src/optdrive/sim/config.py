@@ -182,11 +182,13 @@ class EnvParams:
     w_r: float = 0.35
     headway_target: float = 2.0
     """Following-distance penalty grows below this time headway (s)."""
-    keep_right_rule: float = 0.0
+    keep_right_rule: float = 1.0
     """Shape of the keep-right penalty p_R (the paper gives only "not keeping right").
-    0: from the lateral position alone, on every step off the rightmost lane; 1: only
-    where the lane to the right is open (sim.reward.right_lane_open: "keep right unless
-    overtaking"), 0 while the ego passes a vehicle there or drives beside a queue."""
+    1: only where the lane to the right is open (sim.reward.right_lane_open: "keep right
+    unless overtaking"), 0 while the ego passes a vehicle there or drives beside a queue;
+    0: from the lateral position alone, on every step off the rightmost lane (the default
+    before 2026-12-22: under it a pass costs more discounted return than it gains,
+    docs/results/README.md, `keep_right_rule/`)."""
 
 
 def _require(ok: bool, field: str, value, why: str) -> None:

@@ -132,8 +132,9 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         """The config of a to_dict (a run's config.json); fields added since it was
-        written read as their defaults. Configs written before `sim` and `env` (flat
-        road, n_vehicles, density_min, density_max) read as the same configuration."""
+        written read as their defaults, but for env.keep_right_rule: 0, the reward those
+        runs had. Configs written before `sim` and `env` (flat road, n_vehicles,
+        density_min, density_max) read as the same configuration."""
         d = dict(d)
         agent = dict(d.pop("agent", {}))
         for k in ("critic_hidden", "actor_hidden"):
@@ -143,6 +144,8 @@ class TrainConfig:
         for old, part in LEGACY_FIELDS.items():
             if old in d:
                 (sim if part == "sim" else env)[old] = d.pop(old)
+        # configs written before the keep-right rule trained under the position-only p_R
+        env.setdefault("keep_right_rule", 0.0)
         for name, got, typ in (
             ("config", d, cls),
             ("sim", sim, SimConfig),
