@@ -76,5 +76,8 @@ def test_a_config_without_the_keep_right_rule_trained_under_the_position_only_p_
     del d["env"]["keep_right_rule"]
     assert TrainConfig.from_dict(d).env.keep_right_rule == 0.0
     assert TrainConfig.from_dict(c.to_dict()) == c
-    for path in STORED:  # every archived run and shipped policy predates the rule
-        assert TrainConfig.from_dict(json.loads(path.read_text())).env.keep_right_rule == 0.0
+    for path in STORED:  # the archived runs and shipped policies, before the rule or after
+        d = json.loads(path.read_text())
+        want = d.get("env", {}).get("keep_right_rule", 0.0)
+        assert TrainConfig.from_dict(d).env.keep_right_rule == want
+    assert any("keep_right_rule" not in json.loads(p.read_text()).get("env", {}) for p in STORED)
