@@ -44,11 +44,10 @@ class Trajectory:
     open (sim.reward.right_lane_open; the keep-right rule's input); lon, lat: the active
     option ids (-1: none); reasons (..., T, 2): why the options active before the step
     ended (options.core REASON_NAMES; 0: they continue; always 0 in the continuous
-    mode); overridden: the
-    master's choice was not open; violation: the reference left the safety bounds (by
-    more than BOUND_TOL); other_collisions: new collisions between other vehicles;
-    states: the SimState after each step (keep_states=True), else None; probe: what
-    `probe(state, params)` read in the state each step acted in, else None.
+    mode); overridden: the master's choice was not open; violation: the reference left
+    the safety bounds (by more than BOUND_TOL); other_collisions: new collisions between
+    other vehicles; states: the SimState after each step (keep_states=True), else None;
+    probe: what `probe(state, params)` read in the state each step acted in, else None.
     """
 
     reward: jnp.ndarray
