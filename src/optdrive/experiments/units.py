@@ -157,12 +157,11 @@ def load_sweep(out: Path) -> Sweep:
 def _save_traces(path: Path, traces: dict) -> None:
     import numpy as np
 
-    from optdrive.runtime.files import atomic_path
+    from optdrive.runtime.files import write_synced
 
     path.parent.mkdir(parents=True, exist_ok=True)
     flat = {f"{part}/{k}": v for part, tr in traces.items() for k, v in tr.traces().items()}
-    with atomic_path(path, ".npz") as tmp:
-        np.savez(tmp, **flat)
+    write_synced(path, lambda f: np.savez(f, **flat), ".npz")
 
 
 def load_traces(path: Path) -> dict:

@@ -11,6 +11,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from optdrive.runtime.process import ctrl_c_deferred
+
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str = ""):
@@ -33,9 +35,11 @@ def atomic_path(path, suffix: str = ""):
         raise
 
 
-def write_synced(path, write) -> None:
-    """write(file object) into `path` atomically, flushed to disk before the rename."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+def write_synced(path, write, suffix: str = "") -> None:
+    """write(file object) into `path` atomically, flushed to disk before the rename. A
+    Ctrl-C meanwhile is held until the file is in place (checkpoints, logs, traces: a
+    zip writer cut mid-way raises its own error in place of the interrupt)."""
+    with ctrl_c_deferred(), atomic_path(path, suffix) as tmp, open(tmp, "wb") as f:
         write(f)
         f.flush()
         os.fsync(f.fileno())

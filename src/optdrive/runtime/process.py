@@ -11,10 +11,15 @@ Ctrl-C: Python raises KeyboardInterrupt only when the main thread next runs Pyth
 a long XLA call (an episode at the paper budget) can hold it for a while. A thread woken
 by the signal itself (signal.set_wakeup_fd) ends the process after a grace period if the
 main thread has not, printing the same one line.
+
+Short writes that must not be cut (a checkpoint's zip) hold a Ctrl-C until they end
+(`ctrl_c_deferred`): a KeyboardInterrupt raised inside zipfile leaves it half-closed,
+and the error its cleanup raises would replace the interrupt.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -45,6 +50,26 @@ def die_with_parent(parent: int) -> None:
     if os.getppid() != parent:
         os.kill(os.getpid(), signal.SIGKILL)
     threading.Thread(target=watch, name="optdrive-parent-watchdog", daemon=True).start()
+
+
+@contextlib.contextmanager
+def ctrl_c_deferred():
+    """Run the with-block to its end through a Ctrl-C, then deliver the Ctrl-C to the
+    handler that was there before (KeyboardInterrupt, as a rule). For writes of well
+    under a second; Interrupt's watchdog (which reads the signal, not the handler) still
+    ends a process that hangs in one. Off the main thread, where no signal arrives: a
+    no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if got:
+            signal.raise_signal(signal.SIGINT)
 
 
 class Interrupt:
