@@ -16,6 +16,9 @@ from pathlib import Path
 import numpy as np
 from optdrive.runtime.files import write_synced
 
+# as in a terminal: a shell that starts a command in the background without job control
+# (CI's) leaves SIGINT ignored, and Python then installs no handler of its own
+signal.signal(signal.SIGINT, signal.default_int_handler)
 path = Path(sys.argv[1])
 def write(f):
     {write}
