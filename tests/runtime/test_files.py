@@ -37,13 +37,21 @@ ZIP = (
 )
 
 
-def _run(tmp_path, write):
-    code = textwrap.dedent(WRITER.format(write=write))
-    path = tmp_path / "out.bin"
+def _spawn(code, path):
+    """Run the writer program `code` on `path` in a fresh interpreter."""
     out = subprocess.run(
-        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", textwrap.dedent(code), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert out.returncode == 0, out.stderr
+    return out
+
+
+def _run(tmp_path, write):
+    path = tmp_path / "out.bin"
+    out = _spawn(WRITER.format(write=write), path)
     assert out.stdout.splitlines() == ["interrupted after the write", "still here"], out
     assert list(tmp_path.iterdir()) == [path]  # no temporary file left
     return path
@@ -63,18 +71,11 @@ def test_a_ctrl_c_inside_a_zip_write_leaves_a_whole_npz(tmp_path):
 @pytest.mark.parametrize("write", [RAW, ZIP], ids=["raw", "zip"])
 def test_without_the_hold_the_write_is_cut(tmp_path, write):
     """The check above can fail: the same write through atomic_path alone is cut."""
-    code = textwrap.dedent(
-        WRITER.format(write=write).replace(
-            "write_synced(path, write)",
-            "from optdrive.runtime.files import atomic_path\n"
-            "    with atomic_path(path) as tmp, open(tmp, 'wb') as f: write(f)",
-        )
+    code = WRITER.format(write=write).replace(
+        "write_synced(path, write)",
+        "from optdrive.runtime.files import atomic_path\n"
+        "    with atomic_path(path) as tmp, open(tmp, 'wb') as f: write(f)",
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code, str(tmp_path / "out.bin")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = _spawn(code, tmp_path / "out.bin")
     assert out.stdout.splitlines() == ["interrupted after the write", "still here"], out
     assert list(tmp_path.iterdir()) == []  # the interrupt cut it: no file, no temporary
