@@ -3,6 +3,7 @@ that leaves every file of the run as it was."""
 
 import hashlib
 import json
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from optdrive.train.logs import read_csv
 from optdrive.train.policy import select_best
 from optdrive.train.run import Run, train_run
 from tests.train.conftest import tiny
+from tests.train.test_logs import tensorboard_scalars
 
 pytestmark = pytest.mark.slow  # trains, kills and resumes runs
 
@@ -40,19 +42,20 @@ def uninterrupted(tmp_path_factory):
 
 def test_killed_and_resumed_run_ends_with_the_same_parameters(uninterrupted, tmp_path, monkeypatch):
     out = tmp_path / "run"
-    original = Run.__call__
+    original = Run.save_checkpoint
 
-    def dies_after_episode_2(self, kind, ts, m, n):
-        original(self, kind, ts, m, n)
-        if kind == "episode" and n == 2:  # the checkpoint of episode 2 is written
+    def dies_in_checkpoint_3(self, ts):
+        if int(ts.episode) == 3:  # episode 3 is logged, its checkpoint never written
             raise KeyboardInterrupt
+        original(self, ts)
 
-    monkeypatch.setattr(Run, "__call__", dies_after_episode_2)
+    monkeypatch.setattr(Run, "save_checkpoint", dies_in_checkpoint_3)
     with pytest.raises(KeyboardInterrupt):
         train_run(tiny("hybrid"), out, progress=False)
-    monkeypatch.setattr(Run, "__call__", original)
+    monkeypatch.setattr(Run, "save_checkpoint", original)
     assert (out / "checkpoint.npz").exists() and not (out / "final.npz").exists()
-    # episode 3 ran partly: its rows will be redone, not duplicated
+    assert max(r["episode"] for r in read_csv(out / "episodes.csv")) == 3
+    # resumed from episode 2: episode 3's rows are redone, not duplicated
     train_run(tiny("hybrid"), out, resume=True, progress=False)
     a, b = _final(uninterrupted), _final(out)
     assert a.keys() == b.keys()
@@ -62,6 +65,15 @@ def test_killed_and_resumed_run_ends_with_the_same_parameters(uninterrupted, tmp
         ra, rb = read_csv(uninterrupted / log), read_csv(out / log)
         assert [(r["episode"], r["seed"]) for r in ra] == [(r["episode"], r["seed"]) for r in rb]
         np.testing.assert_allclose([r["return"] for r in ra], [r["return"] for r in rb])
+    # TensorBoard shows what the uninterrupted run logged: the resumed process's purge
+    # step drops the killed one's episode 3; only the evaluation at the checkpoint, redone
+    # on resume, is there twice, with the same values
+    tb_a, tb_b = tensorboard_scalars(uninterrupted / "tb"), tensorboard_scalars(out / "tb")
+    assert len(list((out / "tb").iterdir())) == 2
+    extra = Counter(tb_b) - Counter(tb_a)
+    assert not Counter(tb_a) - Counter(tb_b)
+    at_checkpoint = {("eval", 2 * tiny().episode_steps)}
+    assert extra and {(tag.split("_")[0], step) for tag, step, _ in extra} == at_checkpoint
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 3
     # the resumed process ran episode 3 only (its first, compiling) and two evaluations

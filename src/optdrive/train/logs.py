@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import csv
 import io
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -87,28 +89,50 @@ def _int_if_whole(v):
 
 
 class TensorBoard:
-    """Scalars per seed (`seed3/return`) and their mean over seeds (`mean/return`)."""
+    """Scalars per seed (`seed3/return`) and their mean over seeds (`mean/return`).
+
+    Written synchronously, one flush per call, with tensorboardX's `EventsWriter`:
+    its `SummaryWriter` sends events through a `multiprocessing.Queue`, whose semaphores
+    a sweep worker ended by Ctrl-C leaves behind ("leaked semaphore objects")."""
 
     def __init__(self, logdir: Path, purge_step: int | None = None):
-        from tensorboardX import SummaryWriter
+        """purge_step: on resume, the first step whose earlier-written events TensorBoard
+        discards (those logged after the checkpoint that is resumed)."""
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
 
-        self.w = SummaryWriter(str(logdir), purge_step=purge_step)
+        self._event = Event
+        Path(logdir).mkdir(parents=True, exist_ok=True)
+        # the file is named by the second it was opened in: the pid keeps a resume within
+        # that second from overwriting it
+        self.w = EventsWriter(str(Path(logdir) / "events"), f".{os.getpid()}")
+        if purge_step is not None:
+            start = SessionLog(status=SessionLog.START)
+            self.w.write_event(Event(step=purge_step, wall_time=time.time(), session_log=start))
+        self.w.flush()
 
     def scalars(self, prefix: str, values: dict, step: int) -> None:
+        from tensorboardX.summary import scalar
+
+        def add(tag, x):
+            e = self._event(step=int(step), wall_time=time.time(), summary=scalar(tag, x))
+            self.w.write_event(e)
+
         for k, v in values.items():
             v = np.asarray(v, np.float64)
             # NaN means 'none' (an actor loss of a DQN, a following distance without a
             # leader): left out, as TensorBoard would only warn about it
             if v.ndim == 0:
                 if np.isfinite(v):
-                    self.w.add_scalar(f"{prefix}/{k}", float(v), step)
+                    add(f"{prefix}/{k}", float(v))
                 continue
             if not np.isfinite(v).any():
                 continue
-            self.w.add_scalar(f"{prefix}_mean/{k}", float(np.nanmean(v)), step)
+            add(f"{prefix}_mean/{k}", float(np.nanmean(v)))
             for i, x in enumerate(v):
                 if np.isfinite(x):
-                    self.w.add_scalar(f"{prefix}_seed{i}/{k}", float(x), step)
+                    add(f"{prefix}_seed{i}/{k}", float(x))
+        self.w.flush()
 
     def close(self) -> None:
         self.w.close()

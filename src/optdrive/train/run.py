@@ -82,7 +82,10 @@ class Run:
         (self.out / "params").mkdir(parents=True, exist_ok=True)
         self.episodes = CsvLog(self.out / "episodes.csv", EPISODE_FIELDS)
         self.evals = CsvLog(self.out / "eval.csv", EVAL_FIELDS)
-        self.tb = TensorBoard(self.out / "tb", purge_step=start_episode or None)
+        # resumed: TensorBoard drops what the killed process logged past the checkpoint
+        # (its steps are env-steps; the checkpoint's own episode stays)
+        purge = start_episode * self.c.episode_steps + 1 if start_episode else None
+        self.tb = TensorBoard(self.out / "tb", purge_step=purge)
         self.wall = wall0  # training wall-clock (s) before this process
         # this process's wall-clock by phase (s): what a profile of the unit starts from
         self.phases = {"first_episode": 0.0, "episodes": 0.0, "evaluations": 0.0}
