@@ -184,6 +184,19 @@ def test_an_interrupted_sweep_stops_now_and_resumes_without_redoing_finished_uni
     assert sum(e["event"] == "start" for e in _log(out)) == n_starts
 
 
+def test_a_ctrl_c_while_two_workers_run_prints_only_the_resume_line(tmp_path, cache):
+    """A worker stopped mid-training leaves nothing behind for the resource tracker to
+    report (tensorboardX's queue left 'leaked semaphore objects' on stderr)."""
+    out = tmp_path / "two"
+    proc, output = _reproduce(out, cache, "--workers", "2")
+    # the training unit's logs are open (its TensorBoard writer made), the other worker busy
+    wait_until(lambda: list((out / "train" / "options-g0" / "tb").glob("events*")), "logs")
+    proc.send_signal(signal.SIGINT)
+    assert output.finish() == 130, output.text()
+    err = output.stream("err")
+    assert len(err) == 1 and err[0].startswith("optdrive reproduce: interrupted"), err
+
+
 def test_the_workers_of_a_killed_sweep_die_with_it(tmp_path, cache):
     """SIGKILL leaves the parent no chance to clean up: the workers end on their own."""
     out = tmp_path / "sigkilled"
