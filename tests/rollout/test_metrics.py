@@ -141,6 +141,29 @@ def test_an_excursion_after_the_change_has_settled_is_not_its_overshoot():
     assert lc["overshoot"] == pytest.approx(0.0, abs=M.CENTRED)
 
 
+def test_a_next_lane_change_option_given_up_at_once_is_not_an_overshoot():
+    """Arrived, and at once (inside SETTLED) the master picks lane_left again, then
+    lane_right back after 1 s: 0.5 m out is that option's, not the first change's. The same
+    excursion with no option chosen (continuous, IDM/MOBIL) is an overshoot."""
+    arrive = move(3.0, post=0.3)
+    out = move(1.0, pre=0.0, post=0.0, start=arrive[-1], width=0.5)
+    back = move(1.0, pre=0.0, post=2.0, start=out[-1], width=-0.5)
+    d = np.concatenate([arrive, out, back])
+    (plain,) = M.lane_change_events(traj(d), ROAD, DT)
+    assert plain["overshoot"] == pytest.approx(0.5, abs=0.02)
+    n_arrive, n_out = len(arrive), len(out)
+    lat = np.full(d.shape, MAINTAIN)
+    lat[20:n_arrive] = LL  # the change (pre = 2 s of maintain before it)
+    lat[n_arrive : n_arrive + n_out] = LL  # the next one, given up...
+    lat[n_arrive + n_out : n_arrive + n_out + 10] = LR  # ...back to this lane's centre
+    reasons = np.zeros(d.shape + (2,), int)
+    reached = M.REASON_NAMES.index("target_reached")
+    reasons[[n_arrive - 1, n_arrive + n_out - 1, n_arrive + n_out + 9], 1] = reached
+    (lc,) = M.lane_change_events(traj(d, lat=lat, lon=lat, reasons=reasons), ROAD, DT)
+    assert lc["overshoot"] == pytest.approx(0.0, abs=M.CENTRED)
+    assert lc["time"] == plain["time"]
+
+
 def test_a_following_manoeuvre_is_not_an_overshoot():
     first = move(5.0, pre=2.0, post=1.0)  # lane 0 -> 1, then at once 1 -> 2
     second = move(5.0, pre=0.5, post=3.0, start=first[-1])

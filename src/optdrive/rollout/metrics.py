@@ -16,8 +16,9 @@ back centred to the same lane abandons it. Its time runs from the last step the 
 centred in the old lane, or held still inside its band (moving less than REST per step),
 to the first step it is centred in the new one, however long it stalls on the way. Its
 overshoot is how far the ego goes past the new centre from the start until
-OVERSHOOT_WINDOW after the arrival, the start of the next change, or the ego having
-stayed centred for SETTLED, whichever comes first.
+OVERSHOOT_WINDOW after the arrival, the start of the next change, the start of a next
+lane-change option (option setups: the master chose another change once this one's option
+ended), or the ego having stayed centred for SETTLED, whichever comes first.
 
 Reward costs (`reward_costs`): the mean reward per step split by term, recomputed from the
 traces, so that two drivers' scores can be compared term by term.
@@ -186,7 +187,13 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
     d = d.reshape(-1, d.shape[-1])
     alive = np.reshape(np.asarray(tr.alive, bool), d.shape)
     first = np.reshape(tr.first, d.shape)
-    unsafe = np.reshape(np.asarray(tr.reasons)[..., 1] == UNSAFE, d.shape)
+    reasons = np.asarray(tr.reasons)[..., 1]  # the lateral option's (the second slot)
+    unsafe = np.reshape(reasons == UNSAFE, d.shape)
+    # a lane-change option that begins at t: the lateral option before it ended at t - 1
+    lat = np.reshape(np.asarray(tr.lat), d.shape)
+    ended = np.reshape(reasons != REASON_NAMES.index("continues"), d.shape)
+    new_change = np.zeros(d.shape, bool)
+    new_change[:, 1:] = np.isin(lat[:, 1:], (LL, LR)) & ended[:, :-1]
     lc = jax.tree_util.tree_map(np.asarray, lane_change_steps(d, alive, first, road, dt))
     window = int(round(OVERSHOOT_WINDOW / dt))
     dwell = max(int(round(SETTLED / dt)), 1)
@@ -205,8 +212,11 @@ def lane_change_events(tr, road, dt: float) -> list[dict]:
             target = int(road.lane_of(d[i, k]))
             direction = 1.0 if target > int(lc["origin"][i, k]) else -1.0
             # past the new centre until the window closes or the next change begins (an
-            # excursion that comes back to the same centre is this change's overshoot)
+            # excursion that comes back to the same centre is this change's overshoot,
+            # unless a next lane-change option made it)
             end = min(k + 1 + window, int(starts[j + 1]) if j + 1 < len(ends) else d.shape[1])
+            chosen = np.flatnonzero(new_change[i, k + 1 : end])
+            end = k + 1 + int(chosen[0]) if chosen.size else end
             calm = np.flatnonzero(settled[k:end])
             end = k + int(calm[0]) + 1 if calm.size else end
             past = direction * (d[i, starts[j] : end] - float(road.lane_center(target)))
