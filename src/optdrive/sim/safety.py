@@ -200,20 +200,6 @@ def box_reach(road: Road, params, state: SimState, dd, dt: float, substeps: int)
     return lo, hi
 
 
-def _bisect(q, a, b, iters: int):
-    """Bracket [a, b] () of the root of q (increasing), q(a) < 0 <= q(b), halved `iters`
-    (static) times. Both ends stay points where q was evaluated (or the given ends), so
-    an end returned as a bound is a checked one."""
-
-    def step(_, c):
-        a, b = c
-        x = 0.5 * (a + b)
-        right = q(x) < 0.0  # the root lies right of x
-        return jnp.where(right, x, a), jnp.where(right, b, x)
-
-    return jax.lax.fori_loop(0, iters, step, (a, b))
-
-
 def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt, substeps):
     """The lateral bounds (dd_lo, dd_hi) () (m) narrowed to the references from which the
     ego's box stays inside the free interval until it has straightened (`box_reach`).
@@ -242,29 +228,34 @@ def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt,
         a = jnp.clip((-params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
         b = jnp.clip((params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
 
-    def reach(dd):
-        return jnp.stack(box_reach(road, params, state, dd, dt, substeps))
-
-    r_a, r_b = reach(a), reach(b)  # (lowest, highest) box edge from each end
+    lo_a, hi_a = box_reach(road, params, state, a, dt, substeps)  # box edges from each end
+    lo_b, hi_b = box_reach(road, params, state, b, dt, substeps)
     # both limits as roots of functions increasing with the reference: the box's high edge
-    # minus e_hi (feasible below 0), its low edge minus e_lo (feasible from 0 up)
-    sides = jnp.asarray([1.0, -1.0])
-    q_a = r_a - jnp.stack([e_lo, e_hi])
-    q_b = r_b - jnp.stack([e_lo, e_hi])
+    # minus e_hi (feasible below 0), its low edge minus e_lo (feasible from 0 up). The two
+    # searches run side by side as separate values, not as a stacked axis of 2: under the
+    # env vmap that axis is the minor dimension, and the step ran 4 % slower with it
+    # (docs/results/bench/sim_step_ab.py, variant L).
 
-    def search(side):
-        def q(dd):
-            r = reach(dd)
-            return jnp.where(side > 0, r[1] - e_hi, r[0] - e_lo)
+    def step(_, c):
+        ha, hb, la, lb = c  # the high side's bracket, the low side's
+        xh, xl = 0.5 * (ha + hb), 0.5 * (la + lb)
+        right_h = box_reach(road, params, state, xh, dt, substeps)[1] - e_hi < 0.0
+        right_l = box_reach(road, params, state, xl, dt, substeps)[0] - e_lo < 0.0
+        return (
+            jnp.where(right_h, xh, ha),
+            jnp.where(right_h, hb, xh),
+            jnp.where(right_l, xl, la),
+            jnp.where(right_l, lb, xl),
+        )
 
-        return _bisect(q, a, b, SEARCH_ITERS)
-
-    # brackets without a sign change are decided at the ends (the search result unused)
-    a_end, b_end = jax.vmap(search)(sides)  # (2,) each: the high side, the low side
+    # each bracket keeps ends where its function was evaluated (or the given ends), so an
+    # end returned as a bound is a checked one; brackets without a sign change are decided
+    # at the ends (the search result unused)
+    h_end, _, _, l_end = jax.lax.fori_loop(0, SEARCH_ITERS, step, (a, b, a, b))
     # high side: the largest reference whose box stays below e_hi
-    hi = jnp.where(q_b[1] <= 0.0, dd_hi, jnp.where(q_a[1] > 0.0, dd_lo, a_end[0]))
+    hi = jnp.where(hi_b <= e_hi, dd_hi, jnp.where(hi_a > e_hi, dd_lo, h_end))
     # low side: the smallest reference whose box stays above e_lo
-    lo = jnp.where(q_a[0] >= 0.0, dd_lo, jnp.where(q_b[0] < 0.0, dd_hi, b_end[1]))
+    lo = jnp.where(lo_a >= e_lo, dd_lo, jnp.where(lo_b < e_lo, dd_hi, l_end))
     mid = 0.5 * (lo + hi)
     bad = lo > hi
     return jnp.where(bad, mid, lo), jnp.where(bad, mid, hi)
