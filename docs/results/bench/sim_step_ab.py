@@ -14,7 +14,9 @@ would mean a variant did not take effect). Variants:
 - TB: T with an optimization barrier on its results (computed once, not re-fused);
 - J: jnp's tan and atan, with sin(beta) and cos(beta) from tan(beta) (one rsqrt);
 - L: the lateral bounds' two bisections as separate (B,) searches in one loop instead of
-  a vmapped axis of 2 (a minor dimension of 2 under the env vmap);
+  a vmapped axis of 2 (a minor dimension of 2 under the env vmap). Kept: since 3d91813 it
+  is `safety.lateral_motion_bounds` itself, so L now equals base; `bench/sim_step_ab.txt`
+  was measured at 352f8a9, where base still had the vmapped axis;
 - G: the bisection replaced by a grid of 2**SEARCH_ITERS + 1 references, evaluated at once.
 """
 
