@@ -194,3 +194,21 @@ def test_safe_reuses_cached_bounds_exactly_and_checks_only_the_options_asked_for
         assert not lat[[E, VD, VI]].any()
         hits += int((~full[1:]).any())
     assert hits > 0  # some option was unsafe somewhere: the comparison has teeth
+
+
+@pytest.mark.parametrize("chunks", [1, 3, 16])
+def test_safe_is_the_same_for_any_chunking_of_its_target_states(monkeypatch, chunks):
+    """SAFE_CHUNKS only splits the loop over the target states (3: uneven chunks of the
+    16 states, 16: one state per chunk): Safe's flags equal the definition's."""
+    env = optdrive.make(config=SimConfig(n_vehicles=50))
+    p = env.default_params.replace(density_min=10.0, density_max=10.0)
+    monkeypatch.setattr(core, "SAFE_CHUNKS", chunks)
+    hits = 0
+    for k in range(3):
+        _, st = env.reset(jax.random.PRNGKey(10 + k), p)
+        v_t, d_t = core.targets(env.road, OP, st)
+        got = np.asarray(core.safe(env.road, p, OP, st, v_t, d_t, env.config.d_max))
+        ref = _safe_reference(env.road, p, OP, st, v_t, d_t, env.config.d_max)
+        np.testing.assert_array_equal(got, ref)
+        hits += int((~got[1:]).any())
+    assert hits > 0  # some option was unsafe somewhere: the comparison has teeth

@@ -105,6 +105,8 @@ def targets(road: Road, oparams: OptionParams, state: SimState):
 
 
 MOVING = (VD, VI, LL, LR)  # options whose target state differs from the current one
+SAFE_CHUNKS = 2
+"""Loop iterations over which `safe` spreads its target states' bounds (see there)."""
 
 
 def safe(
@@ -138,8 +140,16 @@ def safe(
     b = jnp.broadcast_to(state.bounds, (N_OPTIONS, oparams.n_interp, 4))
     moving = np.array([o for o in options if o in MOVING], np.int32)
     if moving.size and oparams.n_interp > 1:
-        bm = jax.vmap(jax.vmap(bounds_at))(vl[moving, 1:], dl[moving, 1:])  # (K, I-1, 4)
-        b = b.at[moving, 1:].set(bm)
+        shape = (moving.size, oparams.n_interp - 1)
+        vd = (vl[moving, 1:].reshape(-1), dl[moving, 1:].reshape(-1))
+        # In two chunks, not one vmapped batch: a loop boundary makes XLA compute the
+        # state's per-vehicle terms once. As one batch, XLA:CPU fused their producers
+        # (the traffic model's lane decisions behind target_lane) into the batched
+        # check and recomputed them for each of the K x (I-1) states: the options
+        # step took twice as long (docs/results/README.md, "Safe's target states").
+        chunk = -(-vd[0].size // SAFE_CHUNKS)
+        bm = jax.lax.map(lambda x: bounds_at(*x), vd, batch_size=chunk)
+        b = b.at[moving, 1:].set(bm.reshape(*shape, 4))
     tol = 1e-4
     ok_v = (v_t[:, None] - vl >= b[..., 0] - tol) & (v_t[:, None] - vl <= b[..., 1] + tol)
     ok_d = (d_t[:, None] - dl >= b[..., 2] - tol) & (d_t[:, None] - dl <= b[..., 3] + tol)
