@@ -182,3 +182,24 @@ def test_overtaking_benchmark_vehicle_keeps_its_lane_and_the_idm_ego_passes_it()
     assert np.abs(d[:, 1] - centre).max() < 1e-3  # the slow vehicle never leaves lane 0
     assert d[:, 0].max() > centre + 0.5 * env.road.lane_width  # the ego went round it
     assert s[-1, 0] > s[-1, 1] and not np.asarray(traj.ego_collided).any()
+
+
+@pytest.mark.parametrize("n", [1, 5, 50])
+def test_settling_the_lane_decision_in_a_loop_equals_the_elementwise_rule(n):
+    """traffic._settle_once (a loop over two halves of the vehicles, for XLA's sake) keeps
+    the target lane where the change is clear and falls back to the centre lane where not,
+    for any vehicle count (odd ones split unevenly), under jit and vmap."""
+    from optdrive.sim.traffic import _settle_once
+
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(n), 3)
+    centre = jax.random.randint(k1, (4, n), 0, 3)
+    tgt = jax.random.randint(k2, (4, n), 0, 3)
+    ok = jax.random.bernoulli(k3, 0.5, (4, n))
+    got = jax.jit(jax.vmap(_settle_once))(centre, tgt, ok)
+    want = np.where((np.asarray(centre) != np.asarray(tgt)) & ~np.asarray(ok), centre, tgt)
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == (4, n) and got.dtype == jnp.int32
+    if n > 1:  # both branches of the rule occur: the comparison has teeth
+        assert (np.asarray(got) != np.asarray(tgt)).any() and (
+            np.asarray(got) == np.asarray(tgt)
+        ).any()

@@ -1,6 +1,6 @@
 """A/B of variants of the simulator step, compiled side by side in one process (issue 18).
 
-    python docs/results/bench/sim_step_ab.py base,T,J,L,G [rounds]
+    python docs/results/bench/sim_step_ab.py base,T,J,L,G,F [rounds]
 
 Each variant is `Env.step_batch` (256 environments, 50 vehicles) in a 50-step `lax.scan`,
 compiled after patching the module globals that the step looks up; the variants are then
@@ -17,7 +17,10 @@ would mean a variant did not take effect). Variants:
   a vmapped axis of 2 (a minor dimension of 2 under the env vmap). Kept: since 3d91813 it
   is `safety.lateral_motion_bounds` itself, so L now equals base; `bench/sim_step_ab.txt`
   was measured at 352f8a9, where base still had the vmapped axis;
-- G: the bisection replaced by a grid of 2**SEARCH_ITERS + 1 references, evaluated at once.
+- G: the bisection replaced by a grid of 2**SEARCH_ITERS + 1 references, evaluated at once;
+- F: the traffic's lane decision settled as plain elementwise code (`jnp.where`), as before
+  2026-12-23, instead of `traffic._settle_once`'s loop over two halves of the vehicles
+  (XLA then fused the decision into its three consumers and computed it three times).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import optdrive.sim.safety as saf
+import optdrive.sim.traffic as tra
 import optdrive.sim.vehicle as veh
 from optdrive.bench.sim import full_density_env
 
@@ -143,12 +147,17 @@ def bounds_grid(road, params, state, dd_lo, dd_hi, dt, substeps):
     return _finish(lo, hi)
 
 
+def settle_fused(centre_lane, new_tgt, ok):
+    return jnp.where((centre_lane != new_tgt) & ~ok, centre_lane, new_tgt)
+
+
 ORIGINAL = {
     (veh, "slip_angle"): veh.slip_angle,
     (veh, "nominal_steer"): veh.nominal_steer,
     (veh, "_derivatives"): veh._derivatives,
     (saf, "nominal_steer"): saf.nominal_steer,
     (saf, "lateral_motion_bounds"): saf.lateral_motion_bounds,
+    (tra, "_settle_once"): tra._settle_once,
 }
 VARIANTS = {
     "base": {},
@@ -157,6 +166,7 @@ VARIANTS = {
     "J": trig_variant(jnp.tan, jnp.arctan, barrier=False),
     "L": {"lateral_motion_bounds": bounds_two_searches},
     "G": {"lateral_motion_bounds": bounds_grid},
+    "F": {"_settle_once": settle_fused},
 }
 
 

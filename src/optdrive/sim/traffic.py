@@ -12,6 +12,7 @@ Outputs are the low-level references (dv, dd) that every vehicle's controllers t
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from optdrive.sim.neighbours import BIG, LaneNeighbours
@@ -169,6 +170,24 @@ def target_lane_clear(params, state: SimState, nb: LaneNeighbours, lane):
     return ok_lead & ok_foll
 
 
+def _settle_once(centre_lane, new_tgt, ok):
+    """(N,) int32: new_tgt, or centre_lane where the change it asks for is not clear (ok).
+
+    Run as a loop over two halves of the vehicles: XLA computes a loop's inputs once. As
+    plain elementwise code, XLA:CPU fused the whole lane decision (MOBIL, the rules, the
+    clearance checks) into each of its three consumers (the IDM accelerations' gathers, dd
+    and the new state) and computed it three times: 8 % of the env step
+    (docs/results/README.md, "Safe's target states" and after).
+    """
+
+    def settle(x):
+        c, t, clear = x
+        return jnp.where((c != t) & ~clear, c, t)
+
+    n = new_tgt.shape[0]
+    return jax.lax.map(settle, (centre_lane, new_tgt, ok), batch_size=-(-n // 2))
+
+
 def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     """References of every vehicle under its own policy: (dv, dd, target_lane), each (N,).
 
@@ -201,7 +220,7 @@ def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
     # that lane's leader and follower (the ego included) at every step, and where it fails
     # it does not start, or steers back to the lane its centre is still in.
     ok = target_lane_clear(params, state, nb, new_tgt)
-    new_tgt = jnp.where((centre_lane != new_tgt) & ~ok, centre_lane, new_tgt)
+    new_tgt = _settle_once(centre_lane, new_tgt, ok)
 
     # longitudinal: IDM towards the leader in the current and (if changing) target lane
     free = idm_free(state.v, state.v_des, params)
