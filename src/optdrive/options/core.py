@@ -8,11 +8,11 @@ state (the ego moved instantly to d_T at speed v_T, everything else unchanged).
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from optdrive.sim.fusion import map_in_chunks
 from optdrive.sim.road import Road
 from optdrive.sim.safety import ego_bounds
 from optdrive.sim.state import SimState
@@ -142,13 +142,11 @@ def safe(
     if moving.size and oparams.n_interp > 1:
         shape = (moving.size, oparams.n_interp - 1)
         vd = (vl[moving, 1:].reshape(-1), dl[moving, 1:].reshape(-1))
-        # In two chunks, not one vmapped batch: a loop boundary makes XLA compute the
-        # state's per-vehicle terms once. As one batch, XLA:CPU fused their producers
-        # (the traffic model's lane decisions behind target_lane) into the batched
-        # check and recomputed them for each of the K x (I-1) states: the options
-        # step took twice as long (docs/results/README.md, "Safe's target states").
-        chunk = -(-vd[0].size // SAFE_CHUNKS)
-        bm = jax.lax.map(lambda x: bounds_at(*x), vd, batch_size=chunk)
+        # In chunks, not one vmapped batch: as one batch, XLA:CPU fused the state's
+        # per-vehicle terms (the traffic model's lane decisions behind target_lane) into
+        # the batched check and recomputed them for each of the K x (I-1) states, and
+        # the options step took twice as long (sim.fusion).
+        bm = map_in_chunks(lambda x: bounds_at(*x), vd, SAFE_CHUNKS)
         b = b.at[moving, 1:].set(bm.reshape(*shape, 4))
     tol = 1e-4
     ok_v = (v_t[:, None] - vl >= b[..., 0] - tol) & (v_t[:, None] - vl <= b[..., 1] + tol)

@@ -12,9 +12,9 @@ Outputs are the low-level references (dv, dd) that every vehicle's controllers t
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
+from optdrive.sim.fusion import map_in_chunks
 from optdrive.sim.neighbours import BIG, LaneNeighbours
 from optdrive.sim.road import Road
 from optdrive.sim.safety import braking_ok
@@ -173,19 +173,17 @@ def target_lane_clear(params, state: SimState, nb: LaneNeighbours, lane):
 def _settle_once(centre_lane, new_tgt, ok):
     """(N,) int32: new_tgt, or centre_lane where the change it asks for is not clear (ok).
 
-    Run as a loop over two halves of the vehicles: XLA computes a loop's inputs once. As
-    plain elementwise code, XLA:CPU fused the whole lane decision (MOBIL, the rules, the
-    clearance checks) into each of its three consumers (the IDM accelerations' gathers, dd
-    and the new state) and computed it three times: 8 % of the env step
-    (docs/results/README.md, "Safe's target states" and after).
+    Run over two halves of the vehicles (sim.fusion): as plain elementwise code, XLA:CPU
+    fused the whole lane decision (MOBIL, the rules, the clearance checks) into each of its
+    three consumers (the IDM accelerations' gathers, dd and the new state) and computed it
+    three times: 8 % of the env step.
     """
 
     def settle(x):
         c, t, clear = x
         return jnp.where((c != t) & ~clear, c, t)
 
-    n = new_tgt.shape[0]
-    return jax.lax.map(settle, (centre_lane, new_tgt, ok), batch_size=-(-n // 2))
+    return map_in_chunks(settle, (centre_lane, new_tgt, ok))
 
 
 def traffic_actions(road: Road, params, state: SimState, nb: LaneNeighbours):
