@@ -421,6 +421,63 @@ def test_lateral_bound_keeps_the_box_inside_until_the_ego_has_straightened():
         np.testing.assert_allclose(np.asarray(got), np.asarray(_bounds(other)), atol=1e-6)
 
 
+def _fixed_search_bounds(state, dd_lo, dd_hi, dt, substeps):
+    """Reference: `lateral_motion_bounds` with its bisection run SEARCH_ITERS times always
+    (as up to 2026-12-23), whether or not a bracket has a sign change."""
+    from optdrive.sim.safety import SEARCH_ITERS, box_reach, nominal_steer
+
+    de, we = state.d[0], state.width[0]
+    e_lo, e_hi = de + dd_lo - 0.5 * we, de + dd_hi + 0.5 * we
+    nom = nominal_steer(ROAD, state.s[0], de, state.gamma[0], state.v[0], state.length[0], P, dt)
+    a = jnp.clip((-P.steer_max - nom) / P.k_d, dd_lo, dd_hi) if substeps == 1 else dd_lo
+    b = jnp.clip((P.steer_max - nom) / P.k_d, dd_lo, dd_hi) if substeps == 1 else dd_hi
+    lo_a, hi_a = box_reach(ROAD, P, state, a, dt, substeps)
+    lo_b, hi_b = box_reach(ROAD, P, state, b, dt, substeps)
+    ha, hb, la, lb = a, b, a, b
+    for _ in range(SEARCH_ITERS):
+        xh, xl = 0.5 * (ha + hb), 0.5 * (la + lb)
+        right_h = box_reach(ROAD, P, state, xh, dt, substeps)[1] - e_hi < 0.0
+        right_l = box_reach(ROAD, P, state, xl, dt, substeps)[0] - e_lo < 0.0
+        ha, hb = jnp.where(right_h, xh, ha), jnp.where(right_h, hb, xh)
+        la, lb = jnp.where(right_l, xl, la), jnp.where(right_l, lb, xl)
+    hi = jnp.where(hi_b <= e_hi, dd_hi, jnp.where(hi_a > e_hi, dd_lo, ha))
+    lo = jnp.where(lo_a >= e_lo, dd_lo, jnp.where(lo_b < e_lo, dd_hi, lb))
+    mid, bad = 0.5 * (lo + hi), lo > hi
+    searched = ~(hi_b <= e_hi) & ~(hi_a > e_hi) | ~(lo_a >= e_lo) & ~(lo_b < e_lo)
+    return jnp.where(bad, mid, lo), jnp.where(bad, mid, hi), searched
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_the_lateral_search_stops_early_only_where_no_env_of_the_batch_needs_it(substeps):
+    """The bisection is a while loop that ends at once where neither bracket has a sign
+    change (nearly every step). Under vmap, a batch mixing egos whose search decides a bound
+    (turned towards the road edge in the curve) with egos whose bounds are decided at the
+    ends gives every ego the bounds of the fixed 5-step search, bit for bit; and a batch
+    where none needs it as well."""
+    from optdrive.sim.safety import lateral_motion_bounds
+
+    gammas = jnp.linspace(-0.45, 0.45, 19)
+    states = jax.vmap(lambda g: _turned_ego(9.0, g))(gammas)
+    dd = jax.vmap(lambda st: jnp.stack(ego_bounds(ROAD, P, st, DMAX)))(states)
+    args = (dd[:, 2], dd[:, 3], 0.1, substeps)
+
+    def ours(st, lo, hi):
+        return jnp.stack(lateral_motion_bounds(ROAD, P, st, lo, hi, 0.1, substeps))
+
+    def ref(st, lo, hi):
+        lo, hi, searched = _fixed_search_bounds(st, lo, hi, 0.1, substeps)
+        return jnp.stack([lo, hi]), searched
+
+    got = jax.jit(jax.vmap(ours))(states, *args[:2])
+    want, searched = jax.jit(jax.vmap(ref))(states, *args[:2])
+    searched = np.asarray(searched)
+    assert searched.any() and not searched.all()  # a mixed batch
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    calm = np.flatnonzero(~searched)  # a batch of only those that need no search
+    got_calm = jax.jit(jax.vmap(ours))(*(jax.tree.map(lambda x: x[calm], (states, *args[:2]))))
+    np.testing.assert_array_equal(np.asarray(got_calm), np.asarray(want)[calm])
+
+
 def _sweep_run(road, substeps):
     """jit(key, density) -> (ego collisions, min box edge to the road edges) of 8 envs
     driven 300 steps by the sweep driver (full lateral authority, edge to edge)."""

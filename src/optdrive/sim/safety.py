@@ -236,22 +236,32 @@ def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt,
     # env vmap that axis is the minor dimension, and the step ran 4 % slower with it
     # (docs/results/bench/sim_step_ab.py, variant L).
 
-    def step(_, c):
-        ha, hb, la, lb = c  # the high side's bracket, the low side's
+    # each bracket keeps ends where its function was evaluated (or the given ends), so an
+    # end returned as a bound is a checked one; brackets without a sign change are decided
+    # at the ends, and the search runs only where one of them has one: a while loop, so
+    # that under vmap it stops at once when no env in the batch needs it. That is nearly
+    # every step (a bound the ego's own motion tightens is rare: 0 of 5,000 training-traffic
+    # steps), and the search is a fifth of the step (docs/results, "The lateral search").
+    need_h = ~(hi_b <= e_hi) & ~(hi_a > e_hi)  # the complements of the tests below
+    need_l = ~(lo_a >= e_lo) & ~(lo_b < e_lo)
+
+    def searching(c):
+        return (c[0] < SEARCH_ITERS) & (need_h | need_l)
+
+    def step(c):
+        i, ha, hb, la, lb = c  # the high side's bracket, the low side's
         xh, xl = 0.5 * (ha + hb), 0.5 * (la + lb)
         right_h = box_reach(road, params, state, xh, dt, substeps)[1] - e_hi < 0.0
         right_l = box_reach(road, params, state, xl, dt, substeps)[0] - e_lo < 0.0
         return (
+            i + 1,
             jnp.where(right_h, xh, ha),
             jnp.where(right_h, hb, xh),
             jnp.where(right_l, xl, la),
             jnp.where(right_l, lb, xl),
         )
 
-    # each bracket keeps ends where its function was evaluated (or the given ends), so an
-    # end returned as a bound is a checked one; brackets without a sign change are decided
-    # at the ends (the search result unused)
-    h_end, _, _, l_end = jax.lax.fori_loop(0, SEARCH_ITERS, step, (a, b, a, b))
+    _, h_end, _, _, l_end = jax.lax.while_loop(searching, step, (0, a, b, a, b))
     # high side: the largest reference whose box stays below e_hi
     hi = jnp.where(hi_b <= e_hi, dd_hi, jnp.where(hi_a > e_hi, dd_lo, h_end))
     # low side: the smallest reference whose box stays above e_lo
