@@ -10,11 +10,13 @@ unless a bracket has a sign change; only then is its bisection's result used. Va
   while any env of the batch needs it).
 Workloads: `bare:B` is `Env.step_batch` (B envs, 50 vehicles, random actions) in a 50-step
 scan; `SETUP:R` is the hierarchical env step at the training shape (R seeds under vmap, a
-random open master choice, 200 steps; `safe_ab.program`). Each variant is compiled side by
-side and timed in interleaved rounds (order reversed every other round). Prints us per
-(env- or seed-) step, the median of the per-round ratios to `fixed`, whether the two
-programs' outputs (final states, rewards, Safe flags) are equal bit for bit, and the share
-of the fixed variant's ego steps whose search result is used.
+random open master choice, 200 steps; `safe_ab.program`); `train-SETUP:R` is the training
+program itself: 1000-step episodes of R seeds after the warm-up episode, so with one
+gradient step per env step (1e5 buffers; the output compared is the episode metrics). Each
+variant is compiled side by side and timed in interleaved rounds (order reversed every
+other round). Prints us per (env- or seed-) step, the median of the per-round ratios to
+`fixed`, whether the two programs' outputs (final states, rewards, Safe flags) are equal
+bit for bit, and the share of the fixed variant's ego steps whose search result is used.
 """
 
 from __future__ import annotations
@@ -103,6 +105,27 @@ def setup_program(setup: str, seeds: int, steps: int = 200):
     return program(he, params, keys, hs0, seeds, steps), (keys, hs0), steps * seeds
 
 
+def train_program(setup: str, seeds: int, steps: int = 1000):
+    from optdrive.train import TrainConfig
+    from optdrive.train.loop import Trainer  # not make_train: it shares programs by config
+
+    cfg = TrainConfig(
+        setup=setup, seeds=seeds, episodes=40, episode_steps=steps, warmup_steps=steps,
+        buffer_size=100_000,
+    )  # fmt: skip
+    trainer = Trainer(cfg)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    episode = trainer.episode.lower(ts).compile()
+    ts, _ = jax.block_until_ready(episode(ts))  # the warm-up episode: random actions
+    held = [ts]  # the episode donates its state: each call trains on from the last one
+
+    def run(*_):
+        held[0], metrics = episode(held[0])
+        return metrics
+
+    return run, ((None, None), None), steps * seeds
+
+
 def used_share(make) -> float:
     """Share of ego steps whose search result is used (the fixed variant's program, the
     flags sent to the host by a debug callback: a diagnostic run, not timed)."""
@@ -122,7 +145,11 @@ def bench(workload: str, rounds: int) -> None:
     kind, n = workload.split(":")
 
     def make():
-        return bare_program(int(n)) if kind == "bare" else setup_program(kind, int(n))
+        if kind == "bare":
+            return bare_program(int(n))
+        if kind.startswith("train-"):
+            return train_program(kind.removeprefix("train-"), int(n))
+        return setup_program(kind, int(n))
 
     fns = {}
     for name, fn in VARIANTS.items():
@@ -141,7 +168,7 @@ def bench(workload: str, rounds: int) -> None:
             us[name].append((time.perf_counter() - t0) / per * 1e6)
     leaves = [jax.tree_util.tree_leaves(out[name]) for name in fns]
     same = all(bool(jnp.array_equal(a, b)) for a, b in zip(*leaves, strict=True))
-    share = used_share(make)
+    share = used_share(make) if not kind.startswith("train-") else float("nan")
     ref = np.array(us["fixed"])
     for name in fns:
         ratio = float(np.median(np.array(us[name]) / ref))
