@@ -13,7 +13,12 @@ unsafe termination cut on the way (the claims row's "cut"), it reports:
 - the hold: the steps of the change in which no lane-change option runs (the ego keeps
   its offset), and in how many of them the onward option (the change's direction) and the
   option back (to the lane it left) were open;
-- what the master chose during the hold (the lateral slot's option).
+- what the master chose during the hold (the lateral slot's option);
+- whether holding was the better choice: at the change's first held step with the option
+  back open, the master is made to take its best choice with that option (then greedy
+  again), and the two episodes, the same up to that step, are compared: the discounted
+  return there (gamma = 0.99, what the critic estimates), Q(back) - Q(greedy), and the
+  mean reward per step over the next 100 s.
 
 Writes `cuts.json` (every cut change) and `cuts.md` (a table per setup). One core, about
 20 s per setup and density on the EPYC VM.
@@ -29,19 +34,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from optdrive.agents.policy import LearnerPolicy
 from optdrive.experiments import drive
-from optdrive.experiments.diagnose import REASONS, lane_change_reasons
+from optdrive.experiments.diagnose import REASONS, lane_change_reasons, returns_to_go
 from optdrive.experiments.units import load_sweep
 from optdrive.options.core import LL, LR, OPTION_NAMES
+from optdrive.options.modes import get_mode
 from optdrive.rollout import metrics as M
-from optdrive.rollout import rollouts
+from optdrive.rollout import rollout, rollouts
 from optdrive.train.pretrained import load_pretrained
 
 UNSAFE = M.REASON_NAMES.index("unsafe")
 
 
-def replay(setup: str, sweep_dir: Path) -> tuple[dict, list]:
-    """Probed density-test traces of the shipped `setup` policy: arrays (D, E, T, ...)."""
+def replay(setup: str, sweep_dir: Path):
+    """(env, sweep, shipped Run, [(density, probed Trajectory (E, T))]) of the density tests
+    of the shipped `setup` policy."""
     sw = load_sweep(sweep_dir)
     run = load_pretrained(setup)
     he = drive.scenario_env(
@@ -63,8 +71,8 @@ def replay(setup: str, sweep_dir: Path) -> tuple[dict, list]:
     out = []
     for x in sw.test_densities:
         tr = jax.device_get(fn(jnp.float32(x), run.seed_params(0)))
-        out.append(tr)
-    return he, sw, out
+        out.append((float(x), tr))
+    return he, sw, run, out
 
 
 def cut_changes(tr, road, dt: float, density: float) -> list[dict]:
@@ -92,6 +100,7 @@ def cut_changes(tr, road, dt: float, density: float) -> list[dict]:
             # held: the steps of the change in which no lane-change option runs
             hold = s + np.flatnonzero(~np.isin(lat[e, s : k + 1], (LL, LR)))
             chosen = lat[e, hold]
+            back_open = hold[why[e, hold, back] == 0]
             rows.append(
                 {
                     "density": density,
@@ -104,12 +113,78 @@ def cut_changes(tr, road, dt: float, density: float) -> list[dict]:
                     "hold_s": hold.size * dt,
                     "onward_open": float((why[e, hold, onward] == 0).mean()) if hold.size else 0.0,
                     "back_open": float((why[e, hold, back] == 0).mean()) if hold.size else 0.0,
+                    "back_option": [LL, LR][back],
+                    "force_at": int(back_open[0]) if back_open.size else -1,
                     "chosen": {
                         OPTION_NAMES[o]: float((chosen == o).mean()) for o in np.unique(chosen)
                     },
                 }
             )
     return rows
+
+
+class ChoiceAt(LearnerPolicy):
+    """A learner's greedy policy, except at step `t_force`, where it takes its best open
+    choice among `allowed` (policy params: (learner state, t_force, allowed (n,) bool))."""
+
+    def act(self, key, hs, obs, params, env_params):
+        ls, t_force, allowed = params
+        a_cont, a_disc = self.learner.greedy(ls, obs, hs.mask)
+        f_cont, f_disc = self.learner.greedy(ls, obs, hs.mask & allowed)
+        force = (hs.sim.t == t_force) & jnp.any(hs.mask & allowed)
+        return self.learner.master(
+            jnp.where(force, f_cont, a_cont), jnp.where(force, f_disc, a_disc)
+        )
+
+
+def forced_back(he, sw, run, density: float, greedy, rows: list, window: int = 1000) -> None:
+    """Adds to each row with a force_at its forced-back comparison (see the docstring)."""
+    todo = [r for r in rows if r["force_at"] >= 0]
+    if not todo:
+        return
+    names = get_mode(run.config.setup).choice_names
+    lrn, ls, gamma = run.learner, run.seed_params(0), run.config.agent.gamma
+    lateral = {LL: "lane_left", LR: "lane_right"}
+    allowed = jnp.asarray([[n.endswith(lateral[r["back_option"]]) for n in names] for r in todo])
+    keys = jax.random.split(jax.random.split(jax.random.PRNGKey(sw.test_seed))[1], sw.test_episodes)
+    ep = np.array([r["episode"] for r in todo])
+    t_f = jnp.asarray([r["force_at"] for r in todo], jnp.int32)
+    x = jnp.float32(density)  # traced, as in replay: the same program up to the forced step
+    p = he.default_params.replace(density_min=x, density_max=x)
+    policy = ChoiceAt(lrn)
+
+    def one(k, t, a, p):
+        def probe(hs, pp):  # Q(best choice with the option back) - Q(greedy choice)
+            obs = he.env.observe(hs.sim, pp)
+            q = lrn.choice_values(ls, obs)
+            _, g = lrn.greedy(ls, obs, hs.mask)
+            _, b = lrn.greedy(ls, obs, hs.mask & a)
+            return q[b] - q[g]
+
+        return rollout(
+            he, policy, k, sw.test_steps, params=p, policy_params=(ls, t, a), probe=probe
+        )
+
+    fn = jax.jit(jax.vmap(one, (0, 0, 0, None)))
+    # the greedy reference is the same program with no forced step (t = -1): another
+    # program (the replay's) may differ in the last bit and so drift over thousands of steps
+    g = jax.device_get(fn(keys[ep], jnp.full_like(t_f, -1), allowed, p))
+    f = jax.device_get(fn(keys[ep], t_f, allowed, p))
+    gr, fr = np.asarray(g.reward), np.asarray(f.reward)
+    g_ret, f_ret = returns_to_go(gr, gamma), returns_to_go(fr, gamma)
+    gd, d_replay = np.asarray(g.d), np.asarray(greedy.d)[ep]
+    for i, r in enumerate(todo):
+        t = r["force_at"]
+        end = min(t + window, gr.shape[1])
+        r["forced_back"] = {
+            "same_before": bool(np.array_equal(gr[i, :t], fr[i, :t])),
+            # how far the reference drifted from the replayed test episode by the forced step
+            "reference_offset_m": float(np.abs(gd[i, : t + 1] - d_replay[i, : t + 1]).max()),
+            "return_forced_minus_greedy": float(f_ret[i, t] - g_ret[i, t]),
+            "reward_per_step_forced_minus_greedy": float(fr[i, t:end].mean() - gr[i, t:end].mean()),
+            "q_back_minus_greedy": float(np.asarray(g.probe)[i, t]),
+            "took_back": bool(np.isin(np.asarray(f.lat)[i, t], (LL, LR))),
+        }
 
 
 def summary(setup: str, rows: list, n_changes: int) -> dict:
@@ -134,6 +209,25 @@ def summary(setup: str, rows: list, n_changes: int) -> dict:
         if rows
         else None,
         "chosen_share": {o: x / total for o, x in sorted(chosen.items(), key=lambda t: -t[1])},
+        "forced_back": _forced_summary([r["forced_back"] for r in rows if "forced_back" in r]),
+    }
+
+
+def _forced_summary(f: list) -> dict | None:
+    if not f:
+        return None
+    ret = np.array([x["return_forced_minus_greedy"] for x in f])
+    rps = np.array([x["reward_per_step_forced_minus_greedy"] for x in f])
+    return {
+        "n": len(f),
+        "same_before": all(x["same_before"] for x in f),
+        "reference_offset_m_max": max(x["reference_offset_m"] for x in f),
+        "took_back": sum(x["took_back"] for x in f),
+        "q_back_minus_greedy_mean": float(np.mean([x["q_back_minus_greedy"] for x in f])),
+        "return_diff_mean": float(ret.mean()),
+        "return_diff_positive": int((ret > 0).sum()),
+        "reward_per_step_diff_mean": float(rps.mean()),
+        "reward_per_step_diff_positive": int((rps > 0).sum()),
     }
 
 
@@ -157,6 +251,32 @@ def markdown(res: dict) -> str:
             f" | {closed} | {100 * s['onward_open_share']:.0f} %"
             f" | {100 * s['back_open_share']:.0f} % | {ch} |"
         )
+    lines += [
+        "",
+        "Forced back at the first held step with the option back open, then greedy (the same"
+        " episode up to that step):",
+        "",
+        "| setup | forced states | Q(back) - Q(greedy) | discounted return, forced - greedy"
+        " (> 0) | reward per step over 100 s, forced - greedy (> 0) |",
+        "|---|---|---|---|---|",
+    ]
+    notes = []
+    for s in res["summaries"]:
+        f = s.get("forced_back")
+        if not f:
+            continue
+        lines.append(
+            f"| {s['setup']} | {f['n']} | {f['q_back_minus_greedy_mean']:+.2f}"
+            f" | {f['return_diff_mean']:+.2f} ({f['return_diff_positive']} of {f['n']})"
+            f" | {f['reward_per_step_diff_mean']:+.4f} ({f['reward_per_step_diff_positive']}"
+            f" of {f['n']}) |"
+        )
+        notes.append(
+            f"{s['setup']}: forced and reference the same before the forced step:"
+            f" {f['same_before']}; the reference's largest lateral distance from the replayed"
+            f" test episode up to it: {f['reference_offset_m_max']:.2g} m"
+        )
+    lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
@@ -168,12 +288,14 @@ def main() -> None:
     a = ap.parse_args()
     res: dict = {"summaries": [], "changes": {}}
     for setup in a.setups:
-        he, sw, trs = replay(setup, a.sweep)
+        he, sw, run, trs = replay(setup, a.sweep)
         road, dt = he.env.road, he.env.config.dt
         rows, n = [], 0
-        for x, tr in zip(sw.test_densities, trs, strict=True):
+        for x, tr in trs:
             n += M.lane_change_stats(tr, road, dt)["count"]
-            rows += cut_changes(tr, road, dt, float(x))
+            found = cut_changes(tr, road, dt, x)
+            forced_back(he, sw, run, x, tr, found)
+            rows += found
         res["changes"][setup] = rows
         res["summaries"].append(summary(setup, rows, n))
         print(markdown({"summaries": res["summaries"][-1:]}), flush=True)
