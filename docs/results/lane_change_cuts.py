@@ -34,9 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.agents.policy import LearnerPolicy
 from optdrive.experiments import drive
-from optdrive.experiments.diagnose import REASONS, lane_change_reasons, returns_to_go
+from optdrive.experiments.diagnose import REASONS, _LaneLeftAt, lane_change_reasons, returns_to_go
 from optdrive.experiments.units import load_sweep
 from optdrive.options.core import LL, LR, OPTION_NAMES
 from optdrive.options.modes import get_mode
@@ -47,6 +46,11 @@ from optdrive.train.pretrained import load_pretrained
 UNSAFE = M.REASON_NAMES.index("unsafe")
 
 
+def density_key(sw):
+    """The density tests' key, as experiments.units derives it from the test seed."""
+    return jax.random.split(jax.random.PRNGKey(sw.test_seed))[1]
+
+
 def replay(setup: str, sweep_dir: Path):
     """(env, sweep, shipped Run, [(density, probed Trajectory (E, T))]) of the density tests
     of the shipped `setup` policy."""
@@ -55,7 +59,7 @@ def replay(setup: str, sweep_dir: Path):
     he = drive.scenario_env(
         drive.density_sim(sw.train.sim, sw.test_densities), sw.train.env_params(), setup
     )
-    k_dens = jax.random.split(jax.random.PRNGKey(sw.test_seed))[1]  # as experiments.units
+    k_dens = density_key(sw)
 
     def probe(hs, p):
         return {"why": lane_change_reasons(he, hs)}
@@ -123,20 +127,6 @@ def cut_changes(tr, road, dt: float, density: float) -> list[dict]:
     return rows
 
 
-class ChoiceAt(LearnerPolicy):
-    """A learner's greedy policy, except at step `t_force`, where it takes its best open
-    choice among `allowed` (policy params: (learner state, t_force, allowed (n,) bool))."""
-
-    def act(self, key, hs, obs, params, env_params):
-        ls, t_force, allowed = params
-        a_cont, a_disc = self.learner.greedy(ls, obs, hs.mask)
-        f_cont, f_disc = self.learner.greedy(ls, obs, hs.mask & allowed)
-        force = (hs.sim.t == t_force) & jnp.any(hs.mask & allowed)
-        return self.learner.master(
-            jnp.where(force, f_cont, a_cont), jnp.where(force, f_disc, a_disc)
-        )
-
-
 def forced_back(he, sw, run, density: float, greedy, rows: list, window: int = 1000) -> None:
     """Adds to each row with a force_at its forced-back comparison (see the docstring)."""
     todo = [r for r in rows if r["force_at"] >= 0]
@@ -146,12 +136,13 @@ def forced_back(he, sw, run, density: float, greedy, rows: list, window: int = 1
     lrn, ls, gamma = run.learner, run.seed_params(0), run.config.agent.gamma
     lateral = {LL: "lane_left", LR: "lane_right"}
     allowed = jnp.asarray([[n.endswith(lateral[r["back_option"]]) for n in names] for r in todo])
-    keys = jax.random.split(jax.random.split(jax.random.PRNGKey(sw.test_seed))[1], sw.test_episodes)
+    keys = jax.random.split(density_key(sw), sw.test_episodes)  # as rollouts splits it
     ep = np.array([r["episode"] for r in todo])
     t_f = jnp.asarray([r["force_at"] for r in todo], jnp.int32)
     x = jnp.float32(density)  # traced, as in replay: the same program up to the forced step
     p = he.default_params.replace(density_min=x, density_max=x)
-    policy = ChoiceAt(lrn)
+    # greedy, except at t_force: the best open choice within any mask it is given
+    policy = _LaneLeftAt(lrn)
 
     def one(k, t, a, p):
         def probe(hs, pp):  # Q(best choice with the option back) - Q(greedy choice)
