@@ -28,6 +28,8 @@ def export_sweep(out: Path, dest: Path | None = None, setups=None) -> dict:
     if unknown:
         raise ValueError(f"setups={unknown}: not in the sweep's {list(sw.setups)}")
     metas = {}
+    # once, before writing: each export changes the package's tracked files
+    exported_at = code_commit()
     for s in setups:
         units = [Unit("train", s, g) for g in range(sw.seed_groups)]
         missing = [u.name for u in units if finished(out, u) is None]
@@ -39,7 +41,7 @@ def export_sweep(out: Path, dest: Path | None = None, setups=None) -> dict:
             "budget": sw.budget,
             "selected": sel,
             "trained_at_commit": finished(out, units[sel["group"]]).get("commit"),
-            "exported_at_commit": code_commit(),
+            "exported_at_commit": exported_at,
         }
         metas[s] = export(run, local, dest / s, source)
     return metas
