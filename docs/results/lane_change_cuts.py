@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from optdrive.experiments import drive
-from optdrive.experiments.diagnose import REASONS, _LaneLeftAt, lane_change_reasons, returns_to_go
+from optdrive.experiments.diagnose import REASONS, ChoiceAt, lane_change_reasons, returns_to_go
 from optdrive.experiments.units import load_sweep
 from optdrive.options.core import LL, LR, OPTION_NAMES
 from optdrive.options.modes import get_mode
@@ -142,7 +142,7 @@ def forced_back(he, sw, run, density: float, greedy, rows: list, window: int = 1
     x = jnp.float32(density)  # traced, as in replay: the same program up to the forced step
     p = he.default_params.replace(density_min=x, density_max=x)
     # greedy, except at t_force: the best open choice within any mask it is given
-    policy = _LaneLeftAt(lrn)
+    policy = ChoiceAt(lrn)
 
     def one(k, t, a, p):
         def probe(hs, pp):  # Q(best choice with the option back) - Q(greedy choice)

@@ -6,8 +6,8 @@ import pytest
 
 from optdrive.experiments.diagnose import (
     REASONS,
+    ChoiceAt,
     _FirstChoice,
-    _LaneLeftAt,
     _runner,
     _summary,
     blocked_markdown,
@@ -135,7 +135,7 @@ def test_lane_left_at_forces_a_lane_left_choice_at_its_step_only(setup):
     names = get_mode(setup).choice_names
     is_ll = jax.numpy.asarray([n.endswith("lane_left") for n in names])
     assert bool((hs.mask & is_ll).any())  # open at the benchmark's start
-    key, pol, greedy = jax.random.PRNGKey(1), _LaneLeftAt(lrn), GreedyPolicy(lrn)
+    key, pol, greedy = jax.random.PRNGKey(1), ChoiceAt(lrn), GreedyPolicy(lrn)
     g = greedy.act(key, hs, obs, ls, params)
     forced = pol.act(key, hs, obs, (ls, 0, is_ll), params)
     f_disc = forced[1] if setup == "hybrid" else forced

@@ -446,16 +446,17 @@ def traffic_speeds(road: str, params: EnvParams, n: int, key, samples: int = 256
     }
 
 
-class _LaneLeftAt(LearnerPolicy):
+class ChoiceAt(LearnerPolicy):
     """A learner's greedy policy, except at step `t_force` of the episode, where it takes
-    its best open lane-left choice (policy params: (learner state, t_force, is_ll (n,)
-    bool: the choices whose lateral part is lane_left)); t_force = -1: greedy throughout."""
+    its best open choice among `allowed` (policy params: (learner state, t_force, allowed
+    (n,) bool over the setup's choices, e.g. those whose lateral part is lane_left));
+    t_force = -1, or no allowed choice open at t_force: greedy throughout."""
 
     def act(self, key, hs, obs, params, env_params):
-        ls, t_force, is_ll = params
+        ls, t_force, allowed = params
         a_cont, a_disc = self.learner.greedy(ls, obs, hs.mask)
-        f_cont, f_disc = self.learner.greedy(ls, obs, hs.mask & is_ll)
-        force = (hs.sim.t == t_force) & jnp.any(hs.mask & is_ll)
+        f_cont, f_disc = self.learner.greedy(ls, obs, hs.mask & allowed)
+        force = (hs.sim.t == t_force) & jnp.any(hs.mask & allowed)
         return self.learner.master(
             jnp.where(force, f_cont, a_cont), jnp.where(force, f_disc, a_disc)
         )
@@ -488,7 +489,7 @@ def blocked_lane_left(
     is_ll = jnp.asarray([n.endswith("lane_left") for n in names])
     ls = run.seed_params()
     total = after + window + steps
-    policy = _LaneLeftAt(lrn)
+    policy = ChoiceAt(lrn)
 
     def probe(hs, p):
         obs = he.env.observe(hs.sim, p)
