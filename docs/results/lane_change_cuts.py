@@ -1,6 +1,7 @@
 """What happens in the lane changes the safety layer cuts (issue 17's lane-change row).
 
     python docs/results/lane_change_cuts.py [SETUP ...] --out docs/results/lane_change_cuts
+    python docs/results/lane_change_cuts.py --summarise    # redo the tables from cuts.json
 
 Replays the paper tests' random-traffic episodes (`paper/sweep.json`: test seed, densities,
 10 episodes x 5000 steps) of the shipped policies (`optdrive/pretrained`, `paper/`'s
@@ -204,13 +205,20 @@ def summary(setup: str, rows: list, n_changes: int) -> dict:
     }
 
 
-def _forced_summary(f: list) -> dict | None:
+# A reference episode that drifted further than this from the replayed test episode by
+# the forced step is no longer the state that was cut: its comparison is left out.
+DRIFT_M = 1e-3
+
+
+def _forced_summary(every: list) -> dict | None:
+    f = [x for x in every if x["reference_offset_m"] <= DRIFT_M]
     if not f:
         return None
     ret = np.array([x["return_forced_minus_greedy"] for x in f])
     rps = np.array([x["reward_per_step_forced_minus_greedy"] for x in f])
     return {
         "n": len(f),
+        "drifted": len(every) - len(f),
         "same_before": all(x["same_before"] for x in f),
         "reference_offset_m_max": max(x["reference_offset_m"] for x in f),
         "took_back": sum(x["took_back"] for x in f),
@@ -266,6 +274,7 @@ def markdown(res: dict) -> str:
             f"{s['setup']}: forced and reference the same before the forced step:"
             f" {f['same_before']}; the reference's largest lateral distance from the replayed"
             f" test episode up to it: {f['reference_offset_m_max']:.2g} m"
+            f" ({f['drifted']} left out: drifted more than {DRIFT_M:g} m)"
         )
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
@@ -276,7 +285,17 @@ def main() -> None:
     ap.add_argument("setups", nargs="*", default=["options", "combined", "hybrid"])
     ap.add_argument("--sweep", type=Path, default=Path(__file__).parent / "paper")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "lane_change_cuts")
+    ap.add_argument(
+        "--summarise", action="store_true", help="only redo the summaries of OUT/cuts.json"
+    )
     a = ap.parse_args()
+    if a.summarise:
+        res = json.loads((a.out / "cuts.json").read_text())
+        n = {s["setup"]: s["changes"] for s in res["summaries"]}
+        res["summaries"] = [summary(k, rows, n[k]) for k, rows in res["changes"].items()]
+        (a.out / "cuts.json").write_text(json.dumps(res, indent=1))
+        (a.out / "cuts.md").write_text(markdown(res))
+        return
     res: dict = {"summaries": [], "changes": {}}
     for setup in a.setups:
         he, sw, run, trs = replay(setup, a.sweep)
