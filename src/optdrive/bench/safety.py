@@ -27,7 +27,7 @@ from optdrive.options.modes import MODES
 from optdrive.rollout import fixed_policy, rollout
 from optdrive.rollout.metrics import lane_change_steps
 from optdrive.sim import EnvParams, SimConfig
-from optdrive.sim.config import TRAFFIC_MIXES, max_vehicles_for_density, traffic_mix
+from optdrive.sim.config import TRAFFIC_MIXES, at_density, traffic_mix
 from optdrive.sim.env import Env
 from optdrive.sim.road import ROAD_PRESETS
 
@@ -121,11 +121,9 @@ def _groups(cfg: SafetyBench, road: str, traffic: tuple[str, ...]):
     One group per density, its arrays sized for that density (a calm road does not pay
     for the vehicles of a dense one), and one for the cut-in scenario.
     """
-    base = SimConfig(road=road)
     groups = []
-    for x in cfg.densities:
-        n = max(max_vehicles_for_density(base, x), 2)
-        env = Env(SimConfig(road=road, n_vehicles=n), EnvParams(density_min=x, density_max=x))
+    for x in cfg.densities:  # at least the ego and one other vehicle
+        env = Env(*at_density(SimConfig(road=road, n_vehicles=2), EnvParams(), x))
         mixes = [traffic_mix(env.default_params, m) for m in traffic]
         groups.append((env, [("random", m, float(x)) for m in traffic], mixes))
     if cfg.cut_in:

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from optdrive.sim import EnvParams, SimConfig
+from optdrive.sim.config import at_density, density_for_vehicles
 from optdrive.sim.env import Env
 
 
@@ -39,8 +40,7 @@ def full_density_env(vehicles: int, neighbours: str, road: str = "circuit"):
     if vehicles < 1:
         raise ValueError(f"vehicles={vehicles}: must be >= 1")
     config = SimConfig(n_vehicles=vehicles, neighbours=neighbours, road=road)
-    dens = (vehicles - 1) / (config.n_lanes * config.road_length / 1000.0)
-    params = EnvParams(density_min=dens, density_max=dens)
+    config, params = at_density(config, EnvParams(), density_for_vehicles(config, vehicles))
     return Env(config, params), params
 
 

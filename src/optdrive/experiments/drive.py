@@ -15,7 +15,7 @@ import numpy as np
 
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import Policy, Trajectory, rollouts
-from optdrive.sim.config import SimConfig, sized_for
+from optdrive.sim.config import SimConfig, fixed_density, sized_for
 from optdrive.sim.env import Env
 
 
@@ -39,9 +39,8 @@ def trace_densities(
 
     The same E initial-state keys at every density and for every driver given `key`.
     """
-    base = he.default_params
     dens = jnp.asarray(densities, jnp.float32)
-    params = jax.vmap(lambda x: base.replace(density_min=x, density_max=x))(dens)
+    params = jax.vmap(fixed_density, (None, 0))(he.default_params, dens)
 
     def at(p, pp):
         return rollouts(he, policy, key, steps, episodes, params=p, policy_params=pp)

@@ -200,6 +200,19 @@ def _concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def check_density_range(density_min, density_max, owner: str = "") -> None:
+    """Raise ValueError naming the field unless 0 <= density_min <= density_max (vehicles /
+    km / lane). An end given as None is not checked (traced params cannot be inspected);
+    `owner` prefixes the field names in the message (TrainConfig: "env.")."""
+    why = "a density must be >= 0 (vehicles / km / lane)"
+    for name, value in (("density_min", density_min), ("density_max", density_max)):
+        if value is not None:
+            _require(bool(value >= 0), owner + name, value, why)
+    if density_min is not None and density_max is not None:
+        why = f"must be <= {owner}density_max={density_max!r}"
+        _require(bool(density_min <= density_max), owner + "density_min", density_min, why)
+
+
 def validate_params(config: SimConfig, params: EnvParams) -> None:
     """Raise ValueError naming the field when concrete `params` are impossible for `config`.
 
@@ -210,9 +223,8 @@ def validate_params(config: SimConfig, params: EnvParams) -> None:
     for name, value in concrete.items():
         _require(bool(np.isfinite(value)), name, value, "must be finite")
     c = concrete.get
+    check_density_range(c("density_min"), c("density_max"))
     checks = [
-        ("density_min", lambda v: v >= 0, "a density must be >= 0 (vehicles / km / lane)"),
-        ("density_max", lambda v: v >= 0, "a density must be >= 0 (vehicles / km / lane)"),
         ("speed_limit", lambda v: v > 0, "must be > 0"),
         ("max_steps", lambda v: v >= 1, "must be >= 1"),
         ("brake_b", lambda v: v > 0, "must be > 0"),
@@ -232,7 +244,6 @@ def validate_params(config: SimConfig, params: EnvParams) -> None:
         if c(name) is not None:
             _require(bool(ok(c(name))), name, c(name), why)
     for lo, hi in [
-        ("density_min", "density_max"),
         ("rule_frac_min", "rule_frac_max"),
         ("init_speed_min", "init_speed_max"),
         ("length_min", "length_max"),
@@ -323,3 +334,21 @@ def sized_for(config: SimConfig, densities) -> SimConfig:
     lane): its own n_vehicles where that is larger already."""
     need = max(max_vehicles_for_density(config, float(x)) for x in densities)
     return dataclasses.replace(config, n_vehicles=max(config.n_vehicles, need))
+
+
+def density_for_vehicles(config: SimConfig, vehicles: int) -> float:
+    """The density (vehicles / km / lane) at which random traffic fills `vehicles` slots,
+    the ego included: the inverse of max_vehicles_for_density."""
+    return (vehicles - 1) / (config.n_lanes * config.road_length / 1000.0)
+
+
+def fixed_density(params: EnvParams, density) -> EnvParams:
+    """`params` whose resets draw exactly `density` (vehicles / km / lane): density_min =
+    density_max = density. Pure: vmap it over densities (traced `density`)."""
+    return params.replace(density_min=density, density_max=density)
+
+
+def at_density(config: SimConfig, params: EnvParams, density) -> tuple[SimConfig, EnvParams]:
+    """(`config` with arrays large enough for `density`, `params` fixed at it): one
+    density's simulator, as sized_for and fixed_density make it."""
+    return sized_for(config, [density]), fixed_density(params, density)

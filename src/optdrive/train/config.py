@@ -14,7 +14,13 @@ from typing import Literal
 
 from optdrive.agents.config import AgentConfig
 from optdrive.agents.registry import SETUPS
-from optdrive.sim.config import TRAFFIC_MIXES, EnvParams, SimConfig, traffic_mix
+from optdrive.sim.config import (
+    TRAFFIC_MIXES,
+    EnvParams,
+    SimConfig,
+    check_density_range,
+    traffic_mix,
+)
 
 Setup = Literal["continuous", "options", "combined", "hybrid"]
 
@@ -93,11 +99,7 @@ class TrainConfig:
         if self.sim.scenario != "random":
             raise ValueError(f"sim.scenario={self.sim.scenario!r}: training draws 'random' states")
         e = self.env
-        if not 0 <= e.density_min <= e.density_max:
-            raise ValueError(
-                f"env.density_min={e.density_min}, env.density_max={e.density_max}: "
-                "need 0 <= density_min <= density_max"
-            )
+        check_density_range(e.density_min, e.density_max, owner="env.")
         if self.traffic not in TRAFFIC_MIXES:
             raise ValueError(f"traffic={self.traffic!r}: must be one of {sorted(TRAFFIC_MIXES)}")
         default = EnvParams()

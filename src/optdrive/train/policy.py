@@ -18,7 +18,7 @@ import numpy as np
 from optdrive.agents.base import LearnerState
 from optdrive.agents.policy import GreedyPolicy
 from optdrive.options.hierarchy import HierarchicalEnv
-from optdrive.sim.config import EnvParams, sized_for
+from optdrive.sim.config import EnvParams, at_density, fixed_density
 from optdrive.sim.env import Env
 from optdrive.train import checkpoint
 from optdrive.train.config import TrainConfig
@@ -139,18 +139,16 @@ class Run:
     def env_params(self, density: float | None = None) -> EnvParams:
         """The training EnvParams, at a fixed `density` (vehicles / km / lane) if given."""
         params = self.trainer.env_params()
-        if density is not None:
-            params = params.replace(density_min=density, density_max=density)
-        return params
+        return params if density is None else fixed_density(params, density)
 
     def env(self, scenario: str = "random", density: float | None = None) -> HierarchicalEnv:
         """The run's road and mode on `scenario`, its arrays sized for `density` (the
         training vehicle count where that is more)."""
-        sim = self.config.sim
+        sim, params = self.config.sim, self.env_params()
         if density is not None:
-            sim = sized_for(sim, [density])
+            sim, params = at_density(sim, params, density)
         sim = dataclasses.replace(sim, scenario=scenario)
-        return HierarchicalEnv(Env(sim, self.env_params(density)), self.config.setup)
+        return HierarchicalEnv(Env(sim, params), self.config.setup)
 
     def evaluate(
         self,
