@@ -178,17 +178,27 @@ def load_traces(path: Path) -> dict:
     return {part: Trajectory.from_traces(tr) for part, tr in parts.items()}
 
 
+def sweep_test_keys(test_seed: int) -> tuple:
+    """The keys of a sweep's tests, (overtaking, density): split(PRNGKey(test_seed)).
+
+    Every test unit drives from these: its E overtaking episodes from the first
+    (`drive.trace_scenario`), its E episodes at every density from the second
+    (`drive.trace_densities`); `rollouts` splits a key into its E episodes' keys. A script
+    that replays the tests' episodes takes its keys from here (`Sweep.test_seed`)."""
+    import jax
+
+    k_over, k_dens = jax.random.split(jax.random.PRNGKey(test_seed))
+    return k_over, k_dens
+
+
 def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparams=None) -> dict:
     """Overtaking and density traces plus the overtaking GIF of one driver:
     he_of(sim config, env params) -> HierarchicalEnv, policy_of(he) -> its Policy."""
-    import jax
-
     from optdrive.experiments import drive
     from optdrive.viz import render_rollout
 
     c = sw.train
-    key = jax.random.PRNGKey(sw.test_seed)
-    k_over, k_dens = jax.random.split(key)
+    k_over, k_dens = sweep_test_keys(sw.test_seed)
     over = he_of(dataclasses.replace(c.sim, scenario="overtaking"), params)
     dens = he_of(drive.density_sim(c.sim, sw.test_densities), params)
     n, steps = sw.test_episodes, sw.overtaking_steps
