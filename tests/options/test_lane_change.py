@@ -23,6 +23,7 @@ A_MAX = 1.5  # comfort limit on the lateral acceleration (m/s^2)
 WARM = 15  # lane-keeping steps before the option starts (gamma settles to -kappa l_r in a curve)
 STEPS = 135  # option steps; at 30 m/s a run from s = 255 m stays in the first curve (< 721 m)
 ROADS = {name: make_road(SimConfig(road=name)) for name in ("straight", "circuit")}
+LW = ROADS["circuit"].lane_width  # SimConfig's 3.6 m, whatever the preset
 IN_CURVE = 255.0  # the circuit's first R = 150 m half circle spans s in [250, 721.2) m
 
 
@@ -33,7 +34,7 @@ def _simulate(road, s0, d0, d_t, v0, length):
     def one(s0, d0, d_t, v0, length):
         def body(x, k):
             s, d, g, v = x
-            dd = lane_change_reference(d_t - d, v, g, length, P, DT)
+            dd = lane_change_reference(d_t - d, v, g, length, P, DT, lane_width=road.lane_width)
             dd = jnp.where(k < WARM, 0.0, dd)
             delta = lateral_control(dd, road, s, d, g, v, length, P, DT)
             x = rk4_step(road, s, d, g, v, 0.0, delta, length, P.lr_frac, DT)
@@ -195,15 +196,14 @@ def test_pure_vectorised_and_zero_at_the_target():
     v = jnp.array([30.0, 30.0, 15.0, 20.0, 30.0, 30.0])
     gamma = jnp.array([0.0, 0.02, -0.01, 0.0, 0.0, 0.0])
     length = jnp.array([4.0, 5.0, 4.5, 4.5, 4.0, 5.0])
-    batched = jax.jit(lambda *a: lane_change_reference(*a, P, DT))(e, v, gamma, length)
-    single = [
-        float(lane_change_reference(*a, P, DT)) for a in zip(e, v, gamma, length, strict=True)
-    ]
+    ref = functools.partial(lane_change_reference, dt=DT, lane_width=LW)
+    batched = jax.jit(lambda *a: ref(*a, P))(e, v, gamma, length)
+    single = [float(ref(*a, P)) for a in zip(e, v, gamma, length, strict=True)]
     np.testing.assert_allclose(batched, single, rtol=1e-6)
     assert batched.shape == (6,)
     assert np.all(np.sign(batched) == np.sign(e))
     assert float(batched[-1]) == 0.0
     # vmapped over EnvParams too (e.g. a batch of environments with their own gains)
     params = jax.tree_util.tree_map(lambda x: jnp.full((6,), x), P)
-    out = jax.vmap(lambda *a: lane_change_reference(*a[:4], a[4], DT))(e, v, gamma, length, params)
+    out = jax.vmap(lambda *a: ref(*a[:4], a[4]))(e, v, gamma, length, params)
     np.testing.assert_allclose(out, batched, rtol=1e-6)

@@ -106,7 +106,7 @@ class HierarchicalEnv:
     def low_level(self, hs: HierState, action, params):
         """Master action -> (normalised low-level action (2,), new active ids, info)."""
         env, sim, st = self.env, hs.sim, hs.status
-        dvs, dds = references(params, self.oparams, sim, st, env.config.dt)
+        dvs, dds = references(env.road, params, self.oparams, sim, st, env.config.dt)
         pv, pd = hs.active
         none = jnp.zeros((), bool)
         if self.mode == "continuous":

@@ -19,8 +19,8 @@ A rate limit relative to v sin(gamma) (tried: a = 1 m/s^2, 30 m/s, l = 4.5 m) ne
 left change in the left-hand curve, overshoots a right one by 0.49 m and stalls there, and
 on the straight peaks at 4.9 m/s^2 with 0.017 m of overshoot.
 
-Profile (x = |e| remaining, E = lane width, D the distance covered assuming the start was
-at the old lane's centre):
+Profile (x = |e| remaining, E = the road's lane width, D the distance covered assuming the
+start was at the old lane's centre):
     D     = max(|E - x| - h, 0)
     u_acc = sqrt(u0^2 + 2 a D),   u0 = sigma A_LAT dt  (= a dt above V_KNEE)
     u_dec = a tau (sqrt(1 + 2 x / (a tau^2)) - 1)     (~ x / tau near 0, ~ sqrt(2 a x) far)
@@ -65,8 +65,6 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-LANE_WIDTH = 3.6
-"""Nominal lane-change size E (m): the ramp assumes the start is this far from the target."""
 A_LAT = 1.0
 """Design lateral acceleration (m/s^2) of the ramps above V_KNEE (the limit is 1.5)."""
 U_PEAK = 1.05
@@ -85,8 +83,10 @@ def lateral_speed_gain(v, length, params, dt):
     return v * params.k_d * params.lr_frac * (1.0 + 0.5 * dt * v / lr)
 
 
-def desired_lateral_speed(e, v, dt, lane_width=LANE_WIDTH):
-    """Lateral speed (m/s, signed like e) of the lane-change profile at remaining error e."""
+def desired_lateral_speed(e, v, dt, lane_width):
+    """Lateral speed (m/s, signed like e) of the lane-change profile at remaining error e;
+    lane_width: the lane-change size E (m, the road's): the ramp assumes the start was this
+    far from the target."""
     sigma = jnp.clip(v / V_KNEE, 0.0, 1.0)
     a = A_LAT * sigma**2
     u_peak = U_PEAK * sigma
@@ -100,11 +100,12 @@ def desired_lateral_speed(e, v, dt, lane_width=LANE_WIDTH):
     return jnp.sign(e) * jnp.minimum(jnp.minimum(u_peak, u_acc), u_dec)
 
 
-def lane_change_reference(e, v, gamma, length, params, dt, *, lane_width=LANE_WIDTH):
+def lane_change_reference(e, v, gamma, length, params, dt, *, lane_width):
     """Lateral reference dd (m) of the lane-change option this step.
 
     e = d_T - d (m) remaining lateral error, v (m/s), gamma (rad, unused: see the module
-    docstring), vehicle length (m), EnvParams, step dt (s). Pure, Markov, broadcasts over
+    docstring), vehicle length (m), EnvParams, step dt (s), lane_width (m) the road's
+    (`Road.lane_width`, the lane-change size E). Pure, Markov, broadcasts over
     arrays: dd = u(e, v) / g(v, length), u the lateral-speed profile, g the controller's
     one-step lateral-speed gain.
     """
