@@ -8,11 +8,12 @@ d' = d - W / 2. Curvature kappa > 0 turns left. Lane 0 is the rightmost.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import jax.numpy as jnp
 import numpy as np
+
+from optdrive import runtime
 
 # name -> list of (length (m), curvature (1/m)) segments, driven counter-clockwise
 ROAD_PRESETS: dict[str, list[tuple[float, float]]] = {
@@ -137,7 +138,7 @@ def build_road(segments, n_lanes: int, lane_width: float) -> Road:
     )
 
 
-@functools.cache
+@runtime.cache(maxsize=None)
 def _road_cached(name: str, n_lanes: int, lane_width: float) -> Road:
     return build_road(ROAD_PRESETS[name], n_lanes, lane_width)
 

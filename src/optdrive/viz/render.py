@@ -13,7 +13,6 @@ per frame size is cached and its artists are updated in place, so a frame costs 
 
 from __future__ import annotations
 
-import functools
 import math
 import threading
 
@@ -25,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon, Rectangle
 
+from optdrive import runtime
 from optdrive.sim.road import advance_pose
 from optdrive.sim.state import EGO, IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
@@ -54,13 +54,13 @@ DASH_PERIOD, DASH_LENGTH = 12.0, 4.0
 
 
 # ---- geometry (NumPy around one jitted to_global) -------------------------------------------
-@functools.lru_cache(maxsize=32)
+@runtime.cache(maxsize=32)
 def _to_global_fn(road):
     """Jitted road.to_global for one Road (Roads are cached per preset, hashed by identity)."""
     return jax.jit(road.to_global)
 
 
-@functools.lru_cache(maxsize=32)
+@runtime.cache(maxsize=32)
 def _closure(road) -> np.ndarray:
     """Global displacement (2,) from s = 0 to s = length (0 on a closed circuit).
 
@@ -265,17 +265,20 @@ class _Canvas:
         return np.ascontiguousarray(buf[..., :3])
 
 
-_CANVASES: dict[tuple[int, int], _Canvas] = {}
 _LOCK = threading.Lock()
+
+
+@runtime.cache(maxsize=None)
+def _canvas_of(size: tuple[int, int]) -> _Canvas:
+    """The one canvas of each frame size (pixels)."""
+    return _Canvas(size)
 
 
 def _canvas(size) -> _Canvas:
     size = (int(size[0]), int(size[1]))
     if size[0] < 16 or size[1] < 16:
         raise ValueError(f"size={size}: a frame must be at least 16 x 16 pixels (width, height)")
-    if size not in _CANVASES:
-        _CANVASES[size] = _Canvas(size)
-    return _CANVASES[size]
+    return _canvas_of(size)
 
 
 # ---- public ---------------------------------------------------------------------------------
