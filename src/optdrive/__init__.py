@@ -12,7 +12,7 @@ __all__ = ["Env", "EnvParams", "SimConfig", "SimState", "load_pretrained", "make
 
 def load_pretrained(name: str):
     """The trained policy of setup `name` shipped with the package, as a one-seed
-    `optdrive.train.Run` (see optdrive.train.pretrained)."""
+    `optdrive.train.TrainedRun` (see optdrive.train.pretrained)."""
     from optdrive.train.pretrained import load_pretrained as load
 
     return load(name)

@@ -62,16 +62,16 @@ class Render:
 
 
 def _trained(run_dir: Path | None, pretrained: str | None, which: str):
-    """(Run, its name) of --run DIR (with --which) or --pretrained SETUP (one of them)."""
+    """(TrainedRun, its name) of --run DIR (with --which) or --pretrained SETUP (one of them)."""
     if (run_dir is None) == (pretrained is None):
         raise ValueError("run / pretrained: give exactly one of a run directory and --pretrained")
     if pretrained is not None:
         from optdrive.train.pretrained import load_pretrained
 
         return load_pretrained(pretrained), f"pretrained {pretrained}"
-    from optdrive.train.policy import Run
+    from optdrive.train.trained import TrainedRun
 
-    return Run.load(run_dir, which), f"{run_dir} ({which})"
+    return TrainedRun.load(run_dir, which), f"{run_dir} ({which})"
 
 
 def render(cmd: Render) -> dict:

@@ -222,7 +222,7 @@ def test_resuming_another_sweep_is_refused_and_changes_nothing(local_sweep):
 
 def test_the_selected_policy_ships_loads_and_drives_as_recorded(local_sweep, tmp_path, monkeypatch):
     """export_sweep writes the selected seed and evaluation; the shipped copy loads as a
-    one-seed Run, reaches the scores recorded with it, drives a Gymnasium env, and the
+    one-seed TrainedRun, reaches the scores recorded with it, drives a Gymnasium env, and the
     CLI evaluates it by name."""
     import gymnasium
 

@@ -1,5 +1,5 @@
 """A bare `make_train(config)(key)` says it is compiling and shows its progress; a run with
-a callback (the CLI's `Run`) is left to draw its own."""
+a callback (the CLI's `RunWriter`) is left to draw its own."""
 
 from types import SimpleNamespace
 

@@ -12,8 +12,8 @@ from optdrive.agents.config import AgentConfig
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.train import TrainConfig, checkpoint
 from optdrive.train.logs import read_csv
-from optdrive.train.policy import select_best
-from optdrive.train.run import Run, train_run
+from optdrive.train.run import RunWriter, train_run
+from optdrive.train.trained import select_best
 from tests.train.conftest import tiny
 from tests.train.test_logs import tensorboard_scalars
 
@@ -42,17 +42,17 @@ def uninterrupted(tmp_path_factory):
 
 def test_killed_and_resumed_run_ends_with_the_same_parameters(uninterrupted, tmp_path, monkeypatch):
     out = tmp_path / "run"
-    original = Run.save_checkpoint
+    original = RunWriter.save_checkpoint
 
     def dies_in_checkpoint_3(self, ts):
         if int(ts.episode) == 3:  # episode 3 is logged, its checkpoint never written
             raise KeyboardInterrupt
         original(self, ts)
 
-    monkeypatch.setattr(Run, "save_checkpoint", dies_in_checkpoint_3)
+    monkeypatch.setattr(RunWriter, "save_checkpoint", dies_in_checkpoint_3)
     with pytest.raises(KeyboardInterrupt):
         train_run(tiny("hybrid"), out, progress=False)
-    monkeypatch.setattr(Run, "save_checkpoint", original)
+    monkeypatch.setattr(RunWriter, "save_checkpoint", original)
     assert (out / "checkpoint.npz").exists() and not (out / "final.npz").exists()
     assert max(r["episode"] for r in read_csv(out / "episodes.csv")) == 3
     # resumed from episode 2: episode 3's rows are redone, not duplicated

@@ -218,8 +218,8 @@ def lateral_q(run_dir: Path) -> dict:
     """
     from optdrive.options.core import LATERAL
     from optdrive.options.modes import N_LAT
-    from optdrive.train.policy import Run
     from optdrive.train.run import load_run_config
+    from optdrive.train.trained import TrainedRun
 
     cfg = load_run_config(run_dir)
     env = Env(dataclasses.replace(cfg.sim, scenario="overtaking"))
@@ -229,7 +229,7 @@ def lateral_q(run_dir: Path) -> dict:
     episodes = sorted(int(p.stem[2:]) for p in (run_dir / "params").glob("ep*.npz"))
     out = {"setup": cfg.setup, "episodes": episodes, "q": []}
     for ep in episodes:
-        run = Run.load(run_dir, str(ep))
+        run = TrainedRun.load(run_dir, str(ep))
         lrn, ls = run.learner, run.params
 
         def q_of(ls, lrn=lrn):
@@ -285,9 +285,9 @@ def critic_against_returns(
     of V(s_t) - G_t (V the greedy choice's Q) over t < horizon (the rest of the return
     beyond `steps` is at most gamma^(steps - horizon) / (1 - gamma) of it).
     """
-    from optdrive.train.policy import Run
+    from optdrive.train.trained import TrainedRun
 
-    run = Run.load(run_dir, "final")
+    run = TrainedRun.load(run_dir, "final")
     lrn, gamma = run.learner, run.config.agent.gamma
     policy = _FirstChoice(lrn)
     n = lrn.n_choices
@@ -341,9 +341,9 @@ def against_idm(run_dir: Path, episodes: int = 6, overtaking_steps: int = 400) -
     traffic (the same `episodes` full-length episodes for both), and the policy on the
     overtaking benchmark (an overtake is two lane changes: out and back)."""
     from optdrive.rollout import IDMPolicy, rollouts
-    from optdrive.train.policy import Run
+    from optdrive.train.trained import TrainedRun
 
-    run = Run.load(run_dir, "final")
+    run = TrainedRun.load(run_dir, "final")
     he, steps = run.env(), run.config.episode_steps
     env = he.env
     key = jax.random.PRNGKey(0)

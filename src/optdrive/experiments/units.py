@@ -121,7 +121,7 @@ def _train(out: Path, sw: Sweep, unit: Unit) -> dict:
 def select(out: Path, sw: Sweep, setup: str) -> dict:
     """The paper's selection over every seed group of `setup`: seed (global), episode, value."""
     from optdrive.train.logs import read_csv
-    from optdrive.train.policy import select_best
+    from optdrive.train.trained import select_best
 
     rows = []
     for g in range(sw.seed_groups):
@@ -134,12 +134,12 @@ def select(out: Path, sw: Sweep, setup: str) -> dict:
 
 
 def selected_run(out: Path, sw: Sweep, setup: str):
-    """(selection, Run of its seed group at the selected evaluation, the seed's index in
+    """(selection, TrainedRun of its seed group at the selected evaluation, the seed's index in
     that run) of the paper's selection over `setup`'s seed groups."""
-    from optdrive.train.policy import Run
+    from optdrive.train.trained import TrainedRun
 
     sel = select(out, sw, setup)
-    run = Run.load(run_dir(out, setup, sel["group"]), str(sel["episode"]))
+    run = TrainedRun.load(run_dir(out, setup, sel["group"]), str(sel["episode"]))
     return sel, run, sel["seed"] - sw.group_seeds(sel["group"]).start
 
 

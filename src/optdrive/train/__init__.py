@@ -2,6 +2,6 @@
 
 from optdrive.train.config import TrainConfig
 from optdrive.train.loop import Trainer, TrainState, make_train
-from optdrive.train.policy import Run
+from optdrive.train.trained import TrainedRun
 
-__all__ = ["Run", "TrainConfig", "TrainState", "Trainer", "make_train"]
+__all__ = ["TrainConfig", "TrainState", "TrainedRun", "Trainer", "make_train"]

@@ -299,7 +299,7 @@ class Trainer:
         done); metrics["wall_s"] is the wall-clock of that episode or evaluation.
         progress: a progress bar on stderr ("compiling…", then episodes, return,
         seed-steps/s, last evaluation); by default shown only when no callback is given
-        (a callback such as `train.run.Run` draws its own).
+        (a callback such as `train.run.RunWriter` draws its own).
         Returns (final state, list of per-episode metrics as NumPy dicts).
         """
         if progress is None:

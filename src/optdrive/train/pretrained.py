@@ -1,6 +1,6 @@
 """Trained drivers shipped with the package: one selected policy per setup.
 
-    run = optdrive.load_pretrained("hybrid")          # a `Run` with one seed
+    run = optdrive.load_pretrained("hybrid")          # a `TrainedRun` of one seed
     traj = rollout(run.env("overtaking"), run.policy, key, 400,
                    policy_params=run.seed_params())
     action = run.gym_action(obs, info["action_mask"])  # in a Gymnasium loop
@@ -24,7 +24,7 @@ import numpy as np
 
 from optdrive.runtime.files import atomic_write_text
 from optdrive.train import checkpoint
-from optdrive.train.policy import Run
+from optdrive.train.trained import TrainedRun
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 """Where the shipped policies live inside the package."""
@@ -44,14 +44,14 @@ def available(root: Path | None = None) -> list[str]:
     return sorted(p.name for p in root.iterdir() if (p / "meta.json").exists())
 
 
-def load_pretrained(name: str, root: Path | None = None) -> Run:
+def load_pretrained(name: str, root: Path | None = None) -> TrainedRun:
     """The shipped policy of setup `name` (in `root`, default PRETRAINED_DIR) as a
-    one-seed `Run`; a ValueError names the shipped ones otherwise."""
+    one-seed `TrainedRun`; a ValueError names the shipped ones otherwise."""
     root = PRETRAINED_DIR if root is None else Path(root)
     have = available(root)
     if name not in have:
         raise ValueError(f"pretrained={name!r}: shipped policies are {have or 'none'}")
-    return Run.load(root / name, "final")
+    return TrainedRun.load(root / name, "final")
 
 
 def meta(name: str, root: Path | None = None) -> dict:
@@ -62,7 +62,7 @@ def meta(name: str, root: Path | None = None) -> dict:
     return json.loads((root / name / "meta.json").read_text())
 
 
-def record_scores(run: Run) -> dict:
+def record_scores(run: TrainedRun) -> dict:
     """The scores of `SCORE_PROTOCOL` for a one-seed run: {name: {reward_mean,
     collisions}}."""
     out = {}
@@ -75,7 +75,7 @@ def record_scores(run: Run) -> dict:
     return out
 
 
-def export(run: Run, seed_index: int, dest: Path, source: dict) -> dict:
+def export(run: TrainedRun, seed_index: int, dest: Path, source: dict) -> dict:
     """Write seed `seed_index` of `run` as a shipped policy in `dest` (a folder); `source`
     (JSON-able) says where it came from. Returns the meta written."""
     one = run.only(seed_index)
@@ -86,7 +86,7 @@ def export(run: Run, seed_index: int, dest: Path, source: dict) -> dict:
     atomic_write_text(dest / "config.json", json.dumps(cfg.to_dict(), indent=2))
     params = {"critic": one.params.critic, "actor": one.params.actor}
     checkpoint.save(dest / "final.npz", jax.device_get(params), {"seed": seed})
-    shipped = Run.load(dest, "final")
+    shipped = TrainedRun.load(dest, "final")
     info = {"setup": cfg.setup, "seed": seed, "source": source}
     info["scores"] = record_scores(shipped)
     atomic_write_text(dest / "meta.json", json.dumps(info, indent=2))

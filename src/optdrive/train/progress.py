@@ -1,7 +1,7 @@
 """The progress bar of one training run: "compiling…" until the first episode ends, then
 episodes done, the mean training return, seed-steps/s and the last evaluation score.
 
-Used by `Run` (the CLI's `optdrive train`) and by a bare `make_train(config)(key)` when
+Used by `RunWriter` (the CLI's `optdrive train`) and by a bare `make_train(config)(key)` when
 no callback is given, so neither sits silent through its 20-40 s of compilation.
 """
 

@@ -69,7 +69,7 @@ def _per_seed_rows(head: dict, values: dict, seeds: int) -> list[dict]:
     return [head | {"seed": i} | {k: v[i] for k, v in values.items()} for i in range(seeds)]
 
 
-class Run:
+class RunWriter:
     """Callbacks of `Trainer.__call__` that log, evaluate-save and checkpoint to `out`."""
 
     def __init__(
@@ -173,7 +173,7 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
         truncate_csv(out / "eval.csv", EVAL_FIELDS, start - 1)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint.atomic_write_text(out / "config.json", config.to_json())
-    run = Run(trainer, out, start, wall0, progress, meta)
+    run = RunWriter(trainer, out, start, wall0, progress, meta)
     t0 = time.perf_counter()
     try:
         ts, _ = trainer(key, state, callback=run)

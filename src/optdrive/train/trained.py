@@ -55,10 +55,10 @@ def _params_file(out: Path, which: str) -> tuple[Path, int | None]:
 
 
 @dataclass(frozen=True, eq=False)
-class Run:
+class TrainedRun:
     """A trained run loaded for rollouts.
 
-        run = Run.load("runs/hybrid", which="best")
+        run = TrainedRun.load("runs/hybrid", which="best")
         he, params = run.env("overtaking"), run.seed_params()
         traj = rollout(he, run.policy, key, 300, policy_params=params)
 
@@ -73,7 +73,7 @@ class Run:
     seeds: list[int]
 
     @classmethod
-    def load(cls, path, which: str = "final") -> Run:
+    def load(cls, path, which: str = "final") -> TrainedRun:
         """The run in `path`: 'final' (every seed's final parameters), 'best' (the seed
         and evaluation the paper's selection rule picks) or an evaluated episode number."""
         path = Path(path)
@@ -130,7 +130,7 @@ class Run:
             raise ValueError(f"i={i}: this run has {len(self.seeds)} loaded seed(s)")
         return jax.tree_util.tree_map(lambda x: x[i], self.params)
 
-    def only(self, i: int) -> Run:
+    def only(self, i: int) -> TrainedRun:
         """This run with the i-th loaded seed only."""
         self.seed_params(i)  # checks i
         params = jax.tree_util.tree_map(lambda x: x[i : i + 1], self.params)
@@ -168,4 +168,4 @@ class Run:
         return jax.tree_util.tree_map(np.asarray, fn(self.params, jax.random.PRNGKey(seed)))
 
 
-__all__ = ["Run", "select_best"]
+__all__ = ["TrainedRun", "select_best"]
