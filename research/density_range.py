@@ -1,6 +1,6 @@
 """Does training at higher densities change how the option policies drive at 12 and 16?
 
-    python docs/results/density_range.py OUT.json LABEL=RUN_DIR[:SEEDS] ...
+    python -m research.density_range OUT.json LABEL=RUN_DIR[:SEEDS] ...
 
 Each run's final parameters, seed by seed (SEEDS: how many of its first seeds, default
 all), and the IDM/MOBIL ego drive the paper tests' random-traffic episodes (test seed 1,
@@ -8,23 +8,25 @@ all), and the IDM/MOBIL ego drive the paper tests' random-traffic episodes (test
 vehicles / km / lane, under the first run's EnvParams at each density (the runs compared
 must share everything but the training densities). Prints, per density, the mean reward
 per step, lane changes per episode, right-lane share and mean speed of each seed and of
-IDM/MOBIL; OUT.json keeps the per-seed values.
+IDM/MOBIL; OUT.json keeps the per-seed values. `--episodes` and `--steps` drive the first
+episodes and their first steps only; `--densities` others (the traffic's arrays are sized
+for the densities given, so its initial states differ).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.experiments import drive
+from optdrive.experiments import drive, sweep_test_keys
 from optdrive.rollout import IDMPolicy, rollouts
 from optdrive.rollout.metrics import episode_metrics
 from optdrive.sim.road import make_road
-from optdrive.train.policy import Run
+from optdrive.train.trained import TrainedRun
 
 DENSITIES = (8.0, 12.0, 16.0)
 TEST_SEED, EPISODES, STEPS = 1, 10, 5000
@@ -37,16 +39,23 @@ def _metrics(he, tr):
     return {k: np.asarray(m[k], np.float64) for k in KEYS}  # (..., D, E)
 
 
-def drive_at_densities(run: Run, seeds: int | None, base_params):
+def drive_at_densities(
+    run: TrainedRun,
+    seeds: int | None,
+    base_params,
+    densities=DENSITIES,
+    episodes: int = EPISODES,
+    steps: int = STEPS,
+):
     """Metrics (S, D, E) of the run's first `seeds` seeds and the matching IDM (D, E)."""
-    sim = drive.density_sim(run.config.sim, DENSITIES)
+    sim = drive.density_sim(run.config.sim, densities)
     he = drive.scenario_env(sim, base_params, run.config.setup)
-    dens = jnp.asarray(DENSITIES, jnp.float32)
+    dens = jnp.asarray(densities, jnp.float32)
     params = jax.vmap(lambda x: base_params.replace(density_min=x, density_max=x))(dens)
-    _, k_dens = jax.random.split(jax.random.PRNGKey(TEST_SEED))  # as the paper's tests
+    _, k_dens = sweep_test_keys(TEST_SEED)  # as the paper's tests
 
     def at(policy, p, pp):
-        return rollouts(he, policy, k_dens, STEPS, EPISODES, params=p, policy_params=pp)
+        return rollouts(he, policy, k_dens, steps, episodes, params=p, policy_params=pp)
 
     n = len(run.seeds) if seeds is None else seeds
     pp = jax.tree_util.tree_map(lambda x: x[:n], run.params)
@@ -56,22 +65,30 @@ def drive_at_densities(run: Run, seeds: int | None, base_params):
     he_idm = drive.scenario_env(sim, base_params, "continuous")
     idm_policy = IDMPolicy(he_idm.env)
     idm = jax.jit(
-        jax.vmap(lambda p: rollouts(he_idm, idm_policy, k_dens, STEPS, EPISODES, params=p))
+        jax.vmap(lambda p: rollouts(he_idm, idm_policy, k_dens, steps, episodes, params=p))
     )(params)
     return _metrics(he, learned), _metrics(he_idm, idm)
 
 
-def main(out: str, specs: list[str]) -> None:
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", help="OUT.json")
+    ap.add_argument("specs", nargs="+", metavar="LABEL=RUN_DIR[:SEEDS]")
+    ap.add_argument("--densities", type=float, nargs="+", default=list(DENSITIES))
+    ap.add_argument("--episodes", type=int, default=EPISODES)
+    ap.add_argument("--steps", type=int, default=STEPS)
+    a = ap.parse_args(argv)
+    densities = tuple(a.densities)
     runs = []
-    for spec in specs:
+    for spec in a.specs:
         label, _, rest = spec.partition("=")
         path, _, n = rest.partition(":")
-        runs.append((label, Run.load(path, "final"), int(n) if n else None))
+        runs.append((label, TrainedRun.load(path, "final"), int(n) if n else None))
     base_params = runs[0][1].env_params()
-    result = {"densities": list(DENSITIES), "test_seed": TEST_SEED, "episodes": EPISODES,
-              "steps": STEPS, "runs": {}}  # fmt: skip
+    result = {"densities": list(densities), "test_seed": TEST_SEED, "episodes": a.episodes,
+              "steps": a.steps, "runs": {}}  # fmt: skip
     for label, run, n in runs:
-        learned, idm = drive_at_densities(run, n, base_params)
+        learned, idm = drive_at_densities(run, n, base_params, densities, a.episodes, a.steps)
         result["runs"][label] = {
             "path": str(run.path),
             "train_density": [run.config.env.density_min, run.config.env.density_max],
@@ -79,18 +96,17 @@ def main(out: str, specs: list[str]) -> None:
             **{k: learned[k].mean(-1).tolist() for k in KEYS},  # (S, D)
         }
         result["idm"] = {k: idm[k].mean(-1).tolist() for k in KEYS}  # (D,), the same for all
-    with open(out, "w") as f:
+    with open(a.out, "w") as f:
         json.dump(result, f, indent=1)
-    for i, dens in enumerate(DENSITIES):
+    for i, dens in enumerate(densities):
         print(f"\n{dens:g} vehicles / km / lane: " + ", ".join(KEYS) + " (per seed)")
         print(f"  {'IDM/MOBIL':24s} " + "  ".join(f"{result['idm'][k][i]:.3f}" for k in KEYS))
         for label, r in result["runs"].items():
             for s, seed in enumerate(r["seeds"]):
                 vals = "  ".join(f"{r[k][s][i]:.3f}" for k in KEYS)
                 print(f"  {label + ' seed ' + str(seed):24s} {vals}")
+    return result
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
-        sys.exit(__doc__)
-    main(sys.argv[1], sys.argv[2:])
+    main()

@@ -1,38 +1,49 @@
-"""The diagnosis's scripted drivers and lane-change reasons (issue 17)."""
+"""research.diagnose: its scripted drivers, lane-change reasons, policies and tables (issue 17)."""
+
+import json
 
 import jax
 import numpy as np
 import pytest
 
-from optdrive.experiments.diagnose import (
-    REASONS,
-    ChoiceAt,
-    _FirstChoice,
-    _runner,
-    _summary,
-    blocked_markdown,
-    lane_change_reasons,
-    returns_to_go,
-)
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.sim import SimConfig
 from optdrive.sim.env import Env
+from research.diagnose import (
+    REASONS,
+    ChoiceAt,
+    _FirstChoice,
+    blocked_markdown,
+    lane_change_reasons,
+    main,
+    returns_to_go,
+)
 
 OT = Env(SimConfig(scenario="overtaking", n_vehicles=4))
 HE = HierarchicalEnv(OT, "options")
 
 
-@pytest.mark.slow  # compiles the overtaking benchmark's rollouts
-def test_scripted_overtake_passes_the_slow_car_returns_right_and_beats_following():
-    keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    params = OT.default_params
-    follow = jax.device_get(_runner(HE, "follow", 400, 0.99)(keys, params))
-    over = jax.device_get(_runner(HE, "overtake", 400, 0.99)(keys, params))
-    assert (follow["lane"] == 0).all()  # following never leaves the right lane
-    assert (over["lane"].max(axis=1) == 1).all() and (over["lane"][:, -1] == 0).all()
-    f, o = _summary(follow), _summary(over)
-    assert f["collisions"] == 0 and o["collisions"] == 0
-    assert o["return_mean"] > f["return_mean"]
+@pytest.mark.slow  # compiles the scripted drivers' rollouts (overtaking, training traffic)
+def test_the_diagnosis_at_a_tiny_budget(tmp_path):
+    """`python -m research.diagnose` (sections 1-3) at the smallest budget that keeps the
+    overtaking benchmark whole: the overtake script passes the slow car, returns to the
+    right lane and beats following, which never leaves the right lane."""
+    res = main(
+        ["--out", str(tmp_path), "--episodes", "2", "--steps", "20", "--densities", "1",
+         "--train-density-min", "1", "--train-density-max", "2"]
+    )  # fmt: skip
+    on_disk = json.loads((tmp_path / "diagnosis.json").read_text())
+    assert on_disk["overtaking"] == res["overtaking"]
+    assert (tmp_path / "diagnosis.md").read_text().startswith("# Diagnosis")
+    follow, over = res["overtaking"]["follow"], res["overtaking"]["overtake"]
+    assert over["passed_and_returned"] and not follow["passed_and_returned"]
+    assert follow["lane_changes"] == 0 and over["lane_changes"] >= 2 * 4  # out and back
+    assert follow["collisions"] == 0 and over["collisions"] == 0
+    assert over["return_mean"] > follow["return_mean"]
+    assert len(res["training_states"]["follow"]["returns"]) == 2
+    a = res["densities"]["1.0"]["availability_following"]["all"]
+    assert a["decision_states"] > 0
+    assert sum(a["lane_left"].values()) == pytest.approx(1.0)  # a reason for every state
 
 
 def test_returns_to_go_discounts_the_rest_of_the_episode():
@@ -86,13 +97,13 @@ def test_a_lane_change_may_start_while_braking_behind_a_close_slow_leader():
 def test_training_runs_section_reads_lane_changes_and_lateral_q(tmp_path):
     """Section 4 on a tiny options run: counts per seed agree with episodes.csv, one row
     of Q-values (seeds x e, m, ll, lr) per evaluated episode."""
-    from optdrive.experiments.diagnose import (
+    from optdrive.train.logs import read_csv
+    from optdrive.train.run import train_run
+    from research.diagnose import (
         critic_against_returns,
         lane_changes_in_training,
         lateral_q,
     )
-    from optdrive.train.logs import read_csv
-    from optdrive.train.run import train_run
     from tests.train.conftest import tiny
 
     out = tmp_path / "run"

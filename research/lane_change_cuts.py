@@ -1,12 +1,12 @@
 """What happens in the lane changes the safety layer cuts (issue 17's lane-change row).
 
-    python docs/results/lane_change_cuts.py [SETUP ...] --out docs/results/lane_change_cuts
-    python docs/results/lane_change_cuts.py --summarise    # redo the tables from cuts.json
+    python -m research.lane_change_cuts [SETUP ...] --out docs/results/lane_change_cuts
+    python -m research.lane_change_cuts --summarise    # redo the tables from cuts.json
 
 Replays the paper tests' random-traffic episodes (`paper/sweep.json`: test seed, densities,
 10 episodes x 5000 steps) of the shipped policies (`optdrive/pretrained`, `paper/`'s
 selection), recording in every state which lane-change options are open and why not
-(`experiments.diagnose.lane_change_reasons`). For every completed lane change that an
+(`research.diagnose.lane_change_reasons`). For every completed lane change that an
 unsafe termination cut on the way (the claims row's "cut"), it reports:
 
 - what closed the change at the cut (the onward option's reason: a vehicle beside now,
@@ -22,12 +22,16 @@ unsafe termination cut on the way (the claims row's "cut"), it reports:
   mean reward per step over the next 100 s.
 
 Writes `cuts.json` (every cut change) and `cuts.md` (a table per setup). One core, about
-20 s per setup and density on the EPYC VM.
+20 s per setup and density on the EPYC VM. `--densities` replays only those of the tests'
+densities, `--episodes` and `--steps` only the first episodes and their first steps (the
+same: JAX's partitionable threefry, its default, makes split(key, m) the first m keys of
+split(key, n)); a shorter episode sees fewer of the tests' lane changes.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -35,27 +39,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from optdrive.experiments import drive
-from optdrive.experiments.diagnose import REASONS, ChoiceAt, lane_change_reasons, returns_to_go
+from optdrive.experiments import drive, sweep_test_keys
 from optdrive.experiments.units import load_sweep
 from optdrive.options.core import LL, LR, OPTION_NAMES
 from optdrive.options.modes import get_mode
 from optdrive.rollout import metrics as M
 from optdrive.rollout import rollout, rollouts
 from optdrive.train.pretrained import load_pretrained
+from research import RESULTS
+from research.diagnose import REASONS, ChoiceAt, lane_change_reasons, returns_to_go
 
 UNSAFE = M.REASON_NAMES.index("unsafe")
 
 
 def density_key(sw):
-    """The density tests' key, as experiments.units derives it from the test seed."""
-    return jax.random.split(jax.random.PRNGKey(sw.test_seed))[1]
+    """The density tests' key (`experiments.sweep_test_keys`)."""
+    return sweep_test_keys(sw.test_seed)[1]
 
 
-def replay(setup: str, sweep_dir: Path):
-    """(env, sweep, shipped Run, [(density, probed Trajectory (E, T))]) of the density tests
-    of the shipped `setup` policy."""
-    sw = load_sweep(sweep_dir)
+def replay(setup: str, sw, densities=None):
+    """(env, shipped Run, [(density, probed Trajectory (E, T))]) of the density tests of
+    the shipped `setup` policy: the sweep `sw`'s, at `densities` (default: all of them);
+    the env is sized for all of them, as the tests'."""
     run = load_pretrained(setup)
     he = drive.scenario_env(
         drive.density_sim(sw.train.sim, sw.test_densities), sw.train.env_params(), setup
@@ -74,10 +79,10 @@ def replay(setup: str, sweep_dir: Path):
 
     fn = jax.jit(at)
     out = []
-    for x in sw.test_densities:
+    for x in sw.test_densities if densities is None else densities:
         tr = jax.device_get(fn(jnp.float32(x), run.seed_params(0)))
         out.append((float(x), tr))
-    return he, sw, run, out
+    return he, run, out
 
 
 def cut_changes(tr, road, dt: float, density: float) -> list[dict]:
@@ -280,25 +285,36 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("setups", nargs="*", default=["options", "combined", "hybrid"])
-    ap.add_argument("--sweep", type=Path, default=Path(__file__).parent / "paper")
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "lane_change_cuts")
+    ap.add_argument("--sweep", type=Path, default=RESULTS / "paper")
+    ap.add_argument("--out", type=Path, default=RESULTS / "lane_change_cuts")
     ap.add_argument(
         "--summarise", action="store_true", help="only redo the summaries of OUT/cuts.json"
     )
-    a = ap.parse_args()
+    ap.add_argument("--densities", type=float, nargs="+", help="of the sweep's test densities")
+    ap.add_argument("--episodes", type=int, help="episodes per density (smoke runs)")
+    ap.add_argument("--steps", type=int, help="steps per episode (smoke runs)")
+    a = ap.parse_args(argv)
     if a.summarise:
         res = json.loads((a.out / "cuts.json").read_text())
         n = {s["setup"]: s["changes"] for s in res["summaries"]}
         res["summaries"] = [summary(k, rows, n[k]) for k, rows in res["changes"].items()]
         (a.out / "cuts.json").write_text(json.dumps(res, indent=1))
         (a.out / "cuts.md").write_text(markdown(res))
-        return
+        return res
+    sw = load_sweep(a.sweep)
+    if a.densities and not set(a.densities) <= set(sw.test_densities):
+        ap.error(f"--densities {a.densities}: the sweep's are {list(sw.test_densities)}")
+    sw = dataclasses.replace(
+        sw,
+        test_episodes=a.episodes or sw.test_episodes,
+        test_steps=a.steps or sw.test_steps,
+    )
     res: dict = {"summaries": [], "changes": {}}
     for setup in a.setups:
-        he, sw, run, trs = replay(setup, a.sweep)
+        he, run, trs = replay(setup, sw, a.densities)
         road, dt = he.env.road, he.env.config.dt
         rows, n = [], 0
         for x, tr in trs:
@@ -312,6 +328,7 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "cuts.json").write_text(json.dumps(res, indent=1))
     (a.out / "cuts.md").write_text(markdown(res))
+    return res
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """Why the option policies do not overtake: measurements before any fix (issue 17).
 
-`python -m optdrive.experiments.diagnose --out docs/results/diagnosis` writes
-`diagnosis.json` and `diagnosis.md` with:
+    python -m research.diagnose --out docs/results/diagnosis
+
+writes `diagnosis.json` and `diagnosis.md` (`--help`: the budget, the densities, the runs
+and shipped policies read) with:
 
 1. Scripted option sequences (options mode, one option at a time) and their discounted
    returns (gamma = 0.99) and mean reward per step under the environment's reward:
@@ -746,7 +748,7 @@ def critic_markdown(c: dict) -> list[str]:
 
 def write_markdown(res: dict, path: Path) -> None:
     ln = ["# Diagnosis: why the option policies do not overtake", ""]
-    ln += ["`python -m optdrive.experiments.diagnose`; every number is in diagnosis.json.", ""]
+    ln += ["`python -m research.diagnose`; every number is in diagnosis.json.", ""]
     if "overtaking" in res:
         ln += _scripted_markdown(res)
     for r, e in res.get("runs", {}).items():
