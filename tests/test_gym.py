@@ -130,7 +130,8 @@ def test_steps_equal_the_pure_pieces_with_the_same_keys():
     for _ in range(5):
         a = rng.uniform(-1, 1, 2).astype(np.float32)
         obs, r, term, trunc, info = e.step(a)
-        state, out = outputs(e._key, state, jnp.asarray(a), e.params)
+        pair = (jnp.asarray(a), jnp.zeros((), jnp.int32))  # the continuous mode's stored pair
+        state, out = outputs(e._key, state, pair, e.params)
         np.testing.assert_allclose(obs, np.asarray(out["obs"]), rtol=1e-5, atol=1e-6)
         assert r == pytest.approx(float(out["reward"]), abs=1e-6)
         assert term == bool(out["terminated"])

@@ -19,17 +19,13 @@ def load_pretrained(name: str):
 
 
 def _register() -> None:
-    # Registered on import; the entry point string keeps gymnasium's import lazy.
     try:
-        import gymnasium
+        import gymnasium  # noqa: F401
     except ImportError:  # gymnasium is a core dependency; tolerate a partial install
         return
-    if "optdrive/Highway-v0" not in gymnasium.registry:
-        gymnasium.register(
-            id="optdrive/Highway-v0",
-            entry_point="optdrive.gym:HighwayEnv",
-            vector_entry_point="optdrive.gym_vector:HighwayVectorEnv",
-        )
+    from optdrive.runtime.registration import register_gym_envs
+
+    register_gym_envs()
 
 
 _register()

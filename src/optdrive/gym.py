@@ -22,7 +22,6 @@ for safety and flags it in info["invalid_action"] (and clamps through sigma_pwl)
 
 from __future__ import annotations
 
-import threading
 from typing import Any, NamedTuple
 
 import gymnasium
@@ -31,14 +30,16 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from optdrive.options.modes import MODES, get_mode
+from optdrive.options.hierarchy import HierarchicalEnv, sim_state
+from optdrive.options.modes import MODES, Mode, get_mode
+from optdrive.runtime import cache_by
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
 __all__ = ["HighwayEnv", "MODES", "check_action", "pieces"]
 
 
-def action_space(mode: str) -> spaces.Space:
+def action_space(mode: Mode | str) -> spaces.Space:
     """Gymnasium's action space of `mode`, from its registry entry (options.modes):
     Box(-1, 1, (C,)) for the continuous parts, Discrete(n) for the choice, a Tuple of both
     where a mode has both (hybrid)."""
@@ -51,9 +52,6 @@ def action_space(mode: str) -> spaces.Space:
     return spaces.Tuple((box, spaces.Discrete(m.n_choices)))
 
 
-_N_CHOICES = {k: m.n_choices for k, m in MODES.items() if m.discrete and m.cont_dim == 0}
-_N_HYBRID = MODES["hybrid"].n_choices
-
 # (name, shape, dtype, lo, hi): where an output lies in a packed float32 vector
 Layout = list[tuple[str, tuple[int, ...], np.dtype, int, int]]
 
@@ -62,8 +60,9 @@ class Pieces(NamedTuple):
     """The pure functions both Gymnasium envs jit, for one (SimConfig, mode).
 
     reset(key, params) -> (obs (obs_size,), state, info): info holds bounds (4,), speed
-        (m/s), lane, t and, outside the continuous mode, action_mask (n,).
-    outputs(key, state, action, params) -> (state', out): one step without auto-reset;
+        (m/s), lane, t and, where the mode has options (not `direct`), action_mask (n,).
+    outputs(key, state, pair, params) -> (state', out): one step without auto-reset, for
+        the master action as its stored pair (a_cont (C,), a_disc ()) (`Mode.master`);
         the step's key is fold_in(episode key, t), so no key is carried back to Python
         (wrapping one costs more than the step's arithmetic). out holds obs, reward,
         terminated, truncated, the simulator's and hierarchy's info and the extras above.
@@ -95,50 +94,38 @@ def pack(out: dict, layout: Layout) -> jnp.ndarray:
     return jnp.concatenate([jnp.ravel(out[name]).astype(jnp.float32) for name, *_ in layout])
 
 
-_PIECES: dict[tuple[SimConfig, str], Pieces] = {}
-_COMPILED: dict[tuple[SimConfig, str], Compiled] = {}
-_COMPILED_LOCK = threading.RLock()
-
-
-def pieces(env: Env, mode: str = "continuous") -> Pieces:
+def pieces(env: Env, mode: Mode | str = "continuous") -> Pieces:
     """The pure reset/step functions of `mode` over `env` (cached per SimConfig and mode).
     Params are always passed explicitly, so the cached closure's defaults never matter."""
-    with _COMPILED_LOCK:
-        found = _PIECES.get((env.config, mode))
-        if found is not None:
-            return found
-        if mode == "continuous":
-            driver, sim_of, action0 = env, (lambda s: s), jnp.zeros(2)
-        else:
-            from optdrive.options.hierarchy import HierarchicalEnv
+    return _pieces(env, get_mode(mode))
 
-            driver = HierarchicalEnv(env, mode)
-            sim_of = lambda s: s.sim  # noqa: E731
-            action0 = (jnp.zeros(()), jnp.zeros((), jnp.int32)) if mode == "hybrid" else 0
 
-        def extras(state):
-            sim = sim_of(state)
-            out = {"speed": sim.v[0], "lane": env.road.lane_of(sim.d[0]), "t": sim.t}
-            if mode != "continuous":
-                out["action_mask"] = driver.action_mask(state)
-            return out
+@cache_by(lambda env, mode: (env.config, mode))
+def _pieces(env: Env, mode: Mode) -> Pieces:
+    driver = env if mode.direct else HierarchicalEnv(env, mode)
 
-        def reset_fn(key, params):
-            obs, state = driver.reset(key, params)
-            return obs, state, {"bounds": sim_of(state).bounds, **extras(state)}
+    def extras(state):
+        sim = sim_state(state)
+        out = {"speed": sim.v[0], "lane": env.road.lane_of(sim.d[0]), "t": sim.t}
+        if not mode.direct:
+            out["action_mask"] = driver.action_mask(state)
+        return out
 
-        def outputs(key, state, action, params):
-            sub = jax.random.fold_in(key, sim_of(state).t)
-            obs, new, r, term, trunc, info = driver.step_env(sub, state, action, params)
-            out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
-            return new, {**out, **info, **extras(new)}
+    def reset_fn(key, params):
+        obs, state = driver.reset(key, params)
+        return obs, state, {"bounds": sim_state(state).bounds, **extras(state)}
 
-        key0, p0 = jax.random.key(0), env.default_params
-        obs0, state0, info0 = jax.eval_shape(reset_fn, key0, p0)
-        shapes = jax.eval_shape(outputs, key0, state0, action0, p0)[1]
-        found = Pieces(reset_fn, outputs, _layout_of(shapes), _layout_of({"obs": obs0, **info0}))
-        _PIECES[(env.config, mode)] = found
-        return found
+    def outputs(key, state, pair, params):
+        sub = jax.random.fold_in(key, sim_state(state).t)
+        obs, new, r, term, trunc, info = driver.step_env(sub, state, mode.master(*pair), params)
+        out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
+        return new, {**out, **info, **extras(new)}
+
+    key0, p0 = jax.random.key(0), env.default_params
+    pair0 = (jnp.zeros(mode.cont_dim, jnp.float32), jnp.zeros((), jnp.int32))
+    obs0, state0, info0 = jax.eval_shape(reset_fn, key0, p0)
+    shapes = jax.eval_shape(outputs, key0, state0, pair0, p0)[1]
+    return Pieces(reset_fn, outputs, _layout_of(shapes), _layout_of({"obs": obs0, **info0}))
 
 
 class Flat(NamedTuple):
@@ -193,45 +180,44 @@ class Compiled(NamedTuple):
     params_flat: Flat
 
 
-def _compiled(env: Env, mode: str = "continuous") -> Compiled:
+def _compiled(env: Env, mode: Mode) -> Compiled:
     """The single env's jitted functions, cached per SimConfig and mode.
 
     reset(key, params buffers) -> (obs, state buffers, info)
-    step(key, state buffers, action, params buffers) -> (state' buffers, packed (layout's
-    size,) float32)
+    step(key, state buffers, pair, params buffers) -> (state' buffers, packed (layout's
+    size,) float32), for the master action as its stored pair (see `check_action`)
     state(state buffers) -> the state pytree; params(params) -> params buffers.
     State and params travel as one buffer per dtype (`Flat`): 2-3 arrays instead of 60-70
     (the state is 15-23 arrays, EnvParams 46), 45 us of a ~300 us step.
     """
-    with _COMPILED_LOCK:
-        fns = _COMPILED.get((env.config, mode))
-        if fns is not None:
-            return fns
-        pc = pieces(env, mode)
-        p_flat = flat_of(jax.tree_util.tree_map(jnp.asarray, env.default_params))
-        state0 = jax.eval_shape(pc.reset, jax.random.key(0), env.default_params)[1]
-        s_flat = flat_of(state0)
+    return _compiled_for(env, get_mode(mode))
 
-        def reset_fn(key, p_bufs):
-            obs, state, info = pc.reset(key, unflatten(p_flat, p_bufs))
-            return obs, flatten(s_flat, state), info
 
-        def step_fn(key, s_bufs, action, p_bufs):
-            state, params = unflatten(s_flat, s_bufs), unflatten(p_flat, p_bufs)
-            new, out = pc.outputs(key, state, action, params)
-            return flatten(s_flat, new), pack(out, pc.layout)
+@cache_by(lambda env, mode: (env.config, mode))
+def _compiled_for(env: Env, mode: Mode) -> Compiled:
+    pc = _pieces(env, mode)
+    p_flat = flat_of(jax.tree_util.tree_map(jnp.asarray, env.default_params))
+    state0 = jax.eval_shape(pc.reset, jax.random.key(0), env.default_params)[1]
+    s_flat = flat_of(state0)
 
-        fns = Compiled(
-            jax.jit(reset_fn),
-            # the state is donated: each step replaces it, so its buffers are reused in place
-            jax.jit(step_fn, donate_argnums=1),
-            jax.jit(lambda b: unflatten(s_flat, b)),
-            jax.jit(lambda p: flatten(p_flat, p)),
-            pc.layout,
-            p_flat,
-        )
-        _COMPILED[(env.config, mode)] = fns
-        return fns
+    def reset_fn(key, p_bufs):
+        obs, state, info = pc.reset(key, unflatten(p_flat, p_bufs))
+        return obs, flatten(s_flat, state), info
+
+    def step_fn(key, s_bufs, pair, p_bufs):
+        state, params = unflatten(s_flat, s_bufs), unflatten(p_flat, p_bufs)
+        new, out = pc.outputs(key, state, pair, params)
+        return flatten(s_flat, new), pack(out, pc.layout)
+
+    return Compiled(
+        jax.jit(reset_fn),
+        # the state is donated: each step replaces it, so its buffers are reused in place
+        jax.jit(step_fn, donate_argnums=1),
+        jax.jit(lambda b: unflatten(s_flat, b)),
+        jax.jit(lambda p: flatten(p_flat, p)),
+        pc.layout,
+        p_flat,
+    )
 
 
 def _unpack(packed: np.ndarray, layout: Layout) -> dict:
@@ -274,29 +260,31 @@ def _to_host_info(info: dict) -> dict:
 
 
 # ---- action validation (shared by HighwayEnv and HighwayVectorEnv) ---------------------------
-def check_action(mode: str, action, batch: int | None = None):
+def check_action(mode: Mode | str, action, batch: int | None = None):
     """Validate one Gymnasium action (batch None) or a batch of `batch` actions.
 
-    Returns NumPy arrays as the jitted step takes them (leading axis B for a batch):
-    continuous float32 (2,); options / combined int32 (); hybrid (float32 (), int32 ()).
-    Raises ValueError naming the offending value (and env index) for anything outside the
-    action space: wrong shape or type, non-finite, continuous part outside [-1, 1],
-    discrete choice outside [0, n).
+    Returns the action as its stored pair of NumPy arrays (a_cont float32 (C,), a_disc
+    int32 ()), leading axis B for a batch, which the jitted steps turn into the mode's
+    master action (`Mode.master`): continuous (x (2,), 0), options / combined ((0,), a),
+    hybrid (x_v (1,), i_d). Raises ValueError naming the offending value (and env index)
+    for anything outside the action space: wrong shape or type, non-finite, continuous
+    part outside [-1, 1], discrete choice outside [0, n).
     """
+    m = get_mode(mode)
     lead = () if batch is None else (batch,)
-    if mode in _N_CHOICES:
-        return _check_choice(action, lead, _N_CHOICES[mode], "action")
-    if mode == "hybrid":
-        if not isinstance(action, tuple | list) or len(action) != 2:
-            raise ValueError(
-                f"action={action!r}: expected (Delta-v array {lead + (1,)} in [-1, 1], "
-                f"lateral option int{' array ' + str(lead) if lead else ''} in [0, {_N_HYBRID}))"
-            )
-        x = _check_box(action[0], lead + (1,), "action[0] (normalised Delta-v)")
-        return x[..., 0], _check_choice(action[1], lead, _N_HYBRID, "action[1] (lateral option)")
-    if mode != "continuous":
-        raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
-    return _check_box(action, lead + (2,), "action (Delta-v, Delta-d)")
+    c, n = (m.cont_dim,), m.n_choices
+    if not m.discrete:
+        x = _check_box(action, lead + c, f"action {m.cont_label}")
+        return x, np.zeros(lead, np.int32)
+    if m.cont_dim == 0:
+        return np.zeros(lead + c, np.float32), _check_choice(action, lead, n, "action")
+    if not isinstance(action, tuple | list) or len(action) != 2:
+        raise ValueError(
+            f"action={action!r}: expected ({m.cont_label} array {lead + c} in [-1, 1], "
+            f"{m.choice_label} int{' array ' + str(lead) if lead else ''} in [0, {n}))"
+        )
+    x = _check_box(action[0], lead + c, f"action[0] ({m.cont_label})")
+    return x, _check_choice(action[1], lead, n, f"action[1] ({m.choice_label})")
 
 
 def _where(bad: np.ndarray, lead: tuple) -> tuple[str, Any]:
@@ -349,11 +337,94 @@ def render_sim(env: Env, sim, params, size, width_m: float, reward: float | None
     return render_frame(env, sim, params, width_m=width_m, size=size, info=info)
 
 
-class HighwayEnv(gymnasium.Env):
+def make_sim(scenario: str, config: SimConfig | None, params, config_fields: dict) -> Env:
+    """The functional Env of a Gymnasium adapter's arguments: a full `config` (then
+    `scenario` is left at "random" or matches it, and no config fields are passed) or a
+    SimConfig of `scenario` and `config_fields`; `params` validated against it."""
+    if config is not None:
+        if config_fields:
+            raise ValueError(
+                f"config: pass either config or SimConfig fields, not both "
+                f"({sorted(config_fields)})"
+            )
+        if scenario not in ("random", config.scenario):
+            raise ValueError(
+                f"scenario={scenario!r}: differs from config.scenario={config.scenario!r}; "
+                "set it in the config"
+            )
+    else:
+        config = SimConfig(scenario=scenario, **config_fields)
+    return Env(config, params)
+
+
+class HighwayAdapter:
+    """What both Gymnasium adapters share: the constructor's checks and the functional Env
+    underneath (`_init_sim`), its properties, the single env's spaces and rendering."""
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    render_size: tuple[int, int] = (640, 320)
+    """(width, height) in pixels of the rgb_array frames."""
+    render_width_m: float = 120.0
+    """Width (m) of road shown in a frame."""
+
+    mode: Mode
+    _env: Env
+    _params: EnvParams
+
+    def _init_sim(self, render_mode, mode, scenario, config, params, config_fields) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r}: must be None or one of "
+                f"{self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
+        self.mode = get_mode(mode)
+        self._env = make_sim(scenario, config, params, config_fields)
+        dt = self._env.config.dt
+        if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
+            self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
+        n = self._env.obs_size
+        self._single_spaces = (
+            spaces.Box(-np.inf, np.inf, (n,), np.float32),
+            action_space(self.mode),
+        )
+
+    @property
+    def sim(self) -> Env:
+        """The functional environment underneath."""
+        return self._env
+
+    @property
+    def config(self) -> SimConfig:
+        return self._env.config
+
+    @property
+    def params(self) -> EnvParams:
+        return self._params
+
+    def _render(self, state, reward: float | None, started: bool):
+        """The rgb_array frame of `state` (a SimState or HierState), None (with a warning)
+        without a render mode."""
+        name = type(self).__name__
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                f"{name}.render: no render_mode was set; pass render_mode='rgb_array'"
+            )
+            return None
+        if not started:
+            raise RuntimeError(f"{name}.render: call reset() before render()")
+        return render_sim(
+            self._env, sim_state(state), self._params, self.render_size, self.render_width_m, reward
+        )
+
+
+class HighwayEnv(HighwayAdapter, gymnasium.Env):
     """The optdrive highway as a Gymnasium environment (single, NumPy, float32 obs).
 
     Args:
         render_mode: None or "rgb_array" (an (H, W, 3) uint8 bird's-eye frame on the ego).
+        mode: the way to drive: a registered `Mode` or its name (options.modes.MODES).
         scenario: initial-state distribution ("random", "overtaking", "cut_in"), used when
             `config` is not given.
         config: a full SimConfig (then `scenario` must be left at its default or match it,
@@ -369,78 +440,24 @@ class HighwayEnv(gymnasium.Env):
     plus speed, lane and t, as Python scalars and NumPy arrays.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-
-    render_size: tuple[int, int] = (640, 320)
-    """(width, height) in pixels of the rgb_array frames."""
-    render_width_m: float = 120.0
-    """Width (m) of road shown in a frame."""
-
     def __init__(
         self,
         render_mode: str | None = None,
-        mode: str = "continuous",
+        mode: Mode | str = "continuous",
         scenario: str = "random",
         config: SimConfig | None = None,
         params: EnvParams | None = None,
         **config_fields,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r}: must be None or one of "
-                f"{self.metadata['render_modes']}"
-            )
-        if mode not in MODES:
-            raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
-        self.render_mode = render_mode
-        self.mode = mode
-        self._env = self._make_sim(scenario, config, params, config_fields)
-        self._fns = _compiled(self._env, mode)
+        self._init_sim(render_mode, mode, scenario, config, params, config_fields)
+        self._fns = _compiled(self._env, self.mode)
         self._layout = self._fns.layout
         self._set_params(self._env.default_params)
-        dt = self._env.config.dt
-        if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
-            self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
-
-        n = self._env.obs_size
-        self.observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
-        self.action_space = action_space(mode)
+        self.observation_space, self.action_space = self._single_spaces
         self._mask = None
         self._leaves = None  # the state's buffers (see _compiled)
         self._key = None
         self._last_reward: float | None = None
-
-    @staticmethod
-    def _make_sim(scenario, config, params, config_fields) -> Env:
-        """The functional Env (kept separate so later keywords can extend the constructor)."""
-        if config is not None:
-            if config_fields:
-                raise ValueError(
-                    f"config: pass either config or SimConfig fields, not both "
-                    f"({sorted(config_fields)})"
-                )
-            if scenario not in ("random", config.scenario):
-                raise ValueError(
-                    f"scenario={scenario!r}: differs from config.scenario={config.scenario!r}; "
-                    "set it in the config"
-                )
-        else:
-            config = SimConfig(scenario=scenario, **config_fields)
-        return Env(config, params)
-
-    # ---- properties -----------------------------------------------------------------------
-    @property
-    def sim(self) -> Env:
-        """The functional environment underneath."""
-        return self._env
-
-    @property
-    def config(self) -> SimConfig:
-        return self._env.config
-
-    @property
-    def params(self) -> EnvParams:
-        return self._params
 
     @property
     def state(self):
@@ -512,17 +529,8 @@ class HighwayEnv(gymnasium.Env):
         return np.asarray(self._mask, bool)
 
     def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn(
-                "HighwayEnv.render: no render_mode was set; pass render_mode='rgb_array'"
-            )
-            return None
-        if self._leaves is None:
-            raise RuntimeError("HighwayEnv.render: call reset() before render()")
-        sim = self.state if self.mode == "continuous" else self.state.sim
-        return render_sim(
-            self._env, sim, self._params, self.render_size, self.render_width_m, self._last_reward
-        )
+        state = self.state
+        return self._render(state, self._last_reward, state is not None)
 
     def close(self):
         self._leaves = None

@@ -27,29 +27,22 @@ with the same seed, step by step. Invalid actions raise ValueError naming the en
 
 from __future__ import annotations
 
-import threading
-from typing import Any
-
-import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from optdrive.gym import HighwayEnv, action_space, check_action, pack, pieces, render_sim
+from optdrive.gym import HighwayAdapter, check_action, pack, pieces
 from optdrive.gym import unpack_batch as _unpack_batch
-from optdrive.options.modes import MODES
+from optdrive.options.modes import Mode
+from optdrive.runtime import cache_by
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
 
 __all__ = ["HighwayVectorEnv"]
-
-_COMPILED: dict[tuple, tuple[Any, Any]] = {}
-_LOCK = threading.Lock()
 
 
 def _wrap(words):
@@ -57,91 +50,87 @@ def _wrap(words):
     return jax.random.wrap_key_data(words, impl="threefry2x32")
 
 
-def _compiled(env: Env, mode: str, mesh: Mesh):
+@cache_by(lambda env, mode, mesh: (env.config, mode, tuple(d.id for d in mesh.devices.flat)))
+def _compiled(env: Env, mode: Mode, mesh: Mesh):
     """(reset_fn, step_fn) of B envs, jitted over `mesh` (batch split over its devices).
 
     reset_fn(words (B, 2, 2) uint32, params) -> (episode words (B, 2), states, packed
         (B, reset size)): words[:, 0] is the reset key, words[:, 1] the episode's key.
-    step_fn(episode words (B, 2), states, actions, params, pending (B, 2, 2)) ->
+    step_fn(episode words (B, 2), states, pairs, params, pending (B, 2, 2)) ->
         (episode words', states', packed (B, step size + reset size)). Envs whose episode
         ended are reset with their pending words, under one lax.cond on any(done) (a reset
         costs several steps and is rare); their reset outputs fill the packed tail (zeros
-        elsewhere). States and episode words are donated.
+        elsewhere). States and episode words are donated. pairs: the master actions as
+        stored pairs (a_cont (B, C), a_disc (B,)) (`gym.check_action`).
     """
-    key = (env.config, mode, tuple(d.id for d in mesh.devices.flat))
-    with _LOCK:
-        fns = _COMPILED.get(key)
-        if fns is not None:
-            return fns
-        pc = pieces(env, mode)
-        reset_size = pc.reset_layout[-1][-1]
+    pc = pieces(env, mode)
+    reset_size = pc.reset_layout[-1][-1]
 
-        def reset_one(words, params):
-            obs, state, info = pc.reset(_wrap(words[0]), params)
-            return state, pack({"obs": obs, **info}, pc.reset_layout)
+    def reset_one(words, params):
+        obs, state, info = pc.reset(_wrap(words[0]), params)
+        return state, pack({"obs": obs, **info}, pc.reset_layout)
 
-        def reset_fn(words, params):
-            states, packed = jax.vmap(reset_one, in_axes=(0, None))(words, params)
-            return words[:, 1], states, packed
+    def reset_fn(words, params):
+        states, packed = jax.vmap(reset_one, in_axes=(0, None))(words, params)
+        return words[:, 1], states, packed
 
-        def step_one(ep, state, action, params):
-            new, out = pc.outputs(_wrap(ep), state, action, params)
-            return new, pack(out, pc.layout), out["terminated"] | out["truncated"]
+    def step_one(ep, state, action, params):
+        new, out = pc.outputs(_wrap(ep), state, action, params)
+        return new, pack(out, pc.layout), out["terminated"] | out["truncated"]
 
-        def step_fn(ep, states, actions, params, pending):
-            step = jax.vmap(step_one, in_axes=(0, 0, 0, None))
-            new, packed, done = step(ep, states, actions, params)
+    def step_fn(ep, states, actions, params, pending):
+        step = jax.vmap(step_one, in_axes=(0, 0, 0, None))
+        new, packed, done = step(ep, states, actions, params)
 
-            def with_resets(operand):
-                ep, new = operand
-                ep_r, states_r, packed_r = reset_fn(pending, params)
+        def with_resets(operand):
+            ep, new = operand
+            ep_r, states_r, packed_r = reset_fn(pending, params)
 
-                def pick(a, b):
-                    return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+            def pick(a, b):
+                return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
 
-                tail = jnp.where(done[:, None], packed_r, 0.0)
-                return pick(ep_r, ep), jax.tree_util.tree_map(pick, states_r, new), tail
+            tail = jnp.where(done[:, None], packed_r, 0.0)
+            return pick(ep_r, ep), jax.tree_util.tree_map(pick, states_r, new), tail
 
-            def without(operand):
-                ep, new = operand
-                return ep, new, jnp.zeros((done.shape[0], reset_size), jnp.float32)
+        def without(operand):
+            ep, new = operand
+            return ep, new, jnp.zeros((done.shape[0], reset_size), jnp.float32)
 
-            ep, new, tail = jax.lax.cond(jnp.any(done), with_resets, without, (ep, new))
-            return ep, new, jnp.concatenate([packed, tail], axis=1)
+        ep, new, tail = jax.lax.cond(jnp.any(done), with_resets, without, (ep, new))
+        return ep, new, jnp.concatenate([packed, tail], axis=1)
 
-        # each device runs its share of the batch on its own (shard_map), so the reset
-        # cond is taken per shard: no cross-device reduction of `done` in the step.
-        # check_vma=False: every value inside is per shard, and the cond's no-reset branch
-        # (constant zeros) would otherwise need a pcast to match the reset branch's type
-        env_axis, shared = PartitionSpec("env"), PartitionSpec()
-        on_env, on_all = NamedSharding(mesh, env_axis), NamedSharding(mesh, shared)
-        step_specs = (env_axis, env_axis, env_axis, shared, env_axis)
-        fns = (
-            jax.jit(
-                jax.shard_map(
-                    reset_fn,
-                    mesh=mesh,
-                    in_specs=(env_axis, shared),
-                    out_specs=env_axis,
-                    check_vma=False,
-                ),
-                in_shardings=(on_env, on_all),
-                out_shardings=on_env,
+    # each device runs its share of the batch on its own (shard_map), so the reset
+    # cond is taken per shard: no cross-device reduction of `done` in the step.
+    # check_vma=False: every value inside is per shard, and the cond's no-reset branch
+    # (constant zeros) would otherwise need a pcast to match the reset branch's type
+    env_axis, shared = PartitionSpec("env"), PartitionSpec()
+    on_env, on_all = NamedSharding(mesh, env_axis), NamedSharding(mesh, shared)
+    step_specs = (env_axis, env_axis, env_axis, shared, env_axis)
+    fns = (
+        jax.jit(
+            jax.shard_map(
+                reset_fn,
+                mesh=mesh,
+                in_specs=(env_axis, shared),
+                out_specs=env_axis,
+                check_vma=False,
             ),
-            jax.jit(
-                jax.shard_map(
-                    step_fn, mesh=mesh, in_specs=step_specs, out_specs=env_axis, check_vma=False
-                ),
-                in_shardings=(on_env, on_env, on_env, on_all, on_env),
-                out_shardings=on_env,
-                donate_argnums=(0, 1),
+            in_shardings=(on_env, on_all),
+            out_shardings=on_env,
+        ),
+        jax.jit(
+            jax.shard_map(
+                step_fn, mesh=mesh, in_specs=step_specs, out_specs=env_axis, check_vma=False
             ),
-        )
-        _COMPILED[key] = fns
-        return fns
+            in_shardings=(on_env, on_env, on_env, on_all, on_env),
+            out_shardings=on_env,
+            donate_argnums=(0, 1),
+        ),
+    )
+    return fns
 
 
-class HighwayVectorEnv(VectorEnv):
+class HighwayVectorEnv(HighwayAdapter, VectorEnv):
     """`num_envs` optdrive highways as one Gymnasium vector env (NumPy, float32 obs).
 
     Args:
@@ -167,14 +156,11 @@ class HighwayVectorEnv(VectorEnv):
         "autoreset_mode": AutoresetMode.SAME_STEP,
     }
 
-    render_size = HighwayEnv.render_size
-    render_width_m = HighwayEnv.render_width_m
-
     def __init__(
         self,
         num_envs: int = 1,
         render_mode: str | None = None,
-        mode: str = "continuous",
+        mode: Mode | str = "continuous",
         scenario: str = "random",
         config: SimConfig | None = None,
         params: EnvParams | None = None,
@@ -184,36 +170,22 @@ class HighwayVectorEnv(VectorEnv):
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r}: must be None or one of "
-                f"{self.metadata['render_modes']}"
-            )
-        if mode not in MODES:
-            raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
+        self._init_sim(render_mode, mode, scenario, config, params, config_fields)
         self.num_envs = int(num_envs)
-        self.render_mode, self.mode = render_mode, mode
         self.render_env = render_env
-        self._env = HighwayEnv._make_sim(scenario, config, params, config_fields)
         avail = jax.local_devices()
         n_dev = min(len(avail) if devices is None else max(int(devices), 1), len(avail))
         while self.num_envs % n_dev:
             n_dev -= 1
         self._mesh = Mesh(np.array(avail[:n_dev]), ("env",))
         self._params = self._put_params(self._env.default_params)
-        self._reset_fn, self._step_fn = _compiled(self._env, mode, self._mesh)
-        pc = pieces(self._env, mode)
+        self._reset_fn, self._step_fn = _compiled(self._env, self.mode, self._mesh)
+        pc = pieces(self._env, self.mode)
         self._layout, self._reset_layout = pc.layout, pc.reset_layout
         self._step_size = pc.layout[-1][-1]
         self._reset_keys = tuple(name for name, *_ in pc.reset_layout if name != "obs")
         self._batch_sharding = NamedSharding(self._mesh, PartitionSpec("env"))
-        dt = self._env.config.dt
-        if abs(1.0 / dt - self.metadata["render_fps"]) > 1e-6:
-            self.metadata = {**self.metadata, "render_fps": 1.0 / dt}
-
-        n = self._env.obs_size
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (n,), np.float32)
-        self.single_action_space = action_space(mode)
+        self.single_observation_space, self.single_action_space = self._single_spaces
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
@@ -227,20 +199,7 @@ class HighwayVectorEnv(VectorEnv):
         # B = 256 on 2 devices)
         return jax.device_put(params, NamedSharding(self._mesh, PartitionSpec()))
 
-    # ---- properties -----------------------------------------------------------------------
-    @property
-    def sim(self) -> Env:
-        """The functional environment underneath (shared by all B envs)."""
-        return self._env
-
-    @property
-    def config(self) -> SimConfig:
-        return self._env.config
-
-    @property
-    def params(self) -> EnvParams:
-        return self._params
-
+    # ---- properties (sim, config, params: HighwayAdapter; shared by all B envs) -----------
     @property
     def devices_used(self) -> int:
         """Devices the batch is split over."""
@@ -309,27 +268,19 @@ class HighwayVectorEnv(VectorEnv):
         if self._state is None:
             raise RuntimeError("HighwayVectorEnv.action_masks: call reset() first")
         if self._mask is None:
-            return np.ones((self.num_envs, MODES[self.mode].n_choices), bool)
+            return np.ones((self.num_envs, self.mode.n_choices), bool)
         return self._mask.copy()
 
     def render(self):
         """rgb_array frame (H, W, 3) uint8 of env `render_env`."""
-        if self.render_mode is None:
-            gymnasium.logger.warn(
-                "HighwayVectorEnv.render: no render_mode was set; pass render_mode='rgb_array'"
-            )
-            return None
-        if self._state is None:
-            raise RuntimeError("HighwayVectorEnv.render: call reset() before render()")
-        i = self.render_env
-        if not 0 <= i < self.num_envs:
-            raise ValueError(f"render_env={i}: must be in [0, {self.num_envs})")
-        state = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), self._state)
-        sim = state if self.mode == "continuous" else state.sim
-        reward = None if self._last_rewards is None else float(self._last_rewards[i])
-        return render_sim(
-            self._env, sim, self._params, self.render_size, self.render_width_m, reward
-        )
+        i, state, reward = self.render_env, self._state, None
+        if state is not None and self.render_mode is not None:
+            if not 0 <= i < self.num_envs:
+                raise ValueError(f"render_env={i}: must be in [0, {self.num_envs})")
+            state = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), state)
+            if self._last_rewards is not None:
+                reward = float(self._last_rewards[i])
+        return self._render(state, reward, state is not None)
 
     def close_extras(self, **kwargs):
         self._state = self._ep = self._pending_dev = None

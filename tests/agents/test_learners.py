@@ -108,9 +108,9 @@ def discounted(r, term, q_min, gamma=GAMMA):
 # -- NumPy references of each learner's pieces (network forwards via module.apply) --------
 def q_sa(learner, params, obs, a_cont, a_disc):
     """q(s, a) of one twin parameter set, as (B,) float64, for the learner's action kind."""
-    if learner.setup == "continuous":
+    if learner.mode.name == "continuous":
         return f64(learner.critic.apply(params, obs, a_cont))
-    if learner.setup == "hybrid":
+    if learner.mode.name == "hybrid":
         q = f64(learner.critic.apply(params, obs, a_cont))
     else:
         q = f64(learner.qnet.apply(params, obs))
@@ -119,7 +119,7 @@ def q_sa(learner, params, obs, a_cont, a_disc):
 
 def q_all(learner, params, obs, a_cont=None):
     """q(s, .) (B, n) of one twin (options / combined), or q(s, (a_cont, .)) (hybrid)."""
-    if learner.setup == "hybrid":
+    if learner.mode.name == "hybrid":
         return f64(learner.critic.apply(params, obs, a_cont))
     return f64(learner.qnet.apply(params, obs))
 
@@ -127,11 +127,11 @@ def q_all(learner, params, obs, a_cont=None):
 def reference_target(learner, ls, b, gamma=GAMMA):
     """y of the learner's setup with no target smoothing noise, from the generic formulas."""
     s1 = b["next_obs"]
-    if learner.setup == "continuous":
+    if learner.mode.name == "continuous":
         a1 = learner.actor.apply(ls.actor_target, s1)
         qt = [f64(learner.critic.apply(twin(ls.critic_target, i), s1, a1)) for i in range(2)]
         return discounted(b["reward"], b["terminated"], np.minimum(*qt), gamma)
-    v1 = learner.actor.apply(ls.actor_target, s1) if learner.setup == "hybrid" else None
+    v1 = learner.actor.apply(ls.actor_target, s1) if learner.mode.name == "hybrid" else None
     q1 = q_all(learner, first_twin(ls.critic), s1, v1)
     o1 = masked_argmax_np(q1, b["next_mask"])
     qt = [q_all(learner, twin(ls.critic_target, i), s1, v1)[np.arange(len(o1)), o1] for i in (0, 1)]

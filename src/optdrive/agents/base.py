@@ -20,7 +20,7 @@ from optdrive.agents.config import AgentConfig
 from optdrive.agents.networks import init_twins
 from optdrive.agents.targets import masked_argmax
 from optdrive.options.hierarchy import HierState
-from optdrive.options.modes import get_mode
+from optdrive.options.modes import Mode, get_mode
 
 
 @struct.dataclass
@@ -93,9 +93,8 @@ def twin_mse(q, y):
 class Learner:
     """Interface of the learners (see td3, options_dqn, pdqn): one learner drives one mode."""
 
-    def __init__(self, setup: str, cfg: AgentConfig, obs_size: int):
-        self.mode = get_mode(setup)
-        self.setup = setup
+    def __init__(self, mode: Mode | str, cfg: AgentConfig, obs_size: int):
+        self.mode = get_mode(mode)
         self.cont_dim = self.mode.cont_dim  # C
         self.n_choices = self.mode.n_choices  # size of the action mask
         self.cfg, self.obs_size = cfg, obs_size

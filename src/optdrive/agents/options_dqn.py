@@ -31,8 +31,8 @@ from optdrive.agents.targets import clipped_double_option_target, pick
 class OptionsDQN(Learner):
     """The options and combined setups (one output per choice of the mode's mask)."""
 
-    def __init__(self, setup, cfg, obs_size):
-        super().__init__(setup, cfg, obs_size)
+    def __init__(self, mode, cfg, obs_size):
+        super().__init__(mode, cfg, obs_size)
         self.qnet = QNetwork(self.n_choices, cfg.critic_hidden)
 
     def init(self, key) -> LearnerState:

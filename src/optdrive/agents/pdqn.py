@@ -38,8 +38,8 @@ _LAT = np.array(LATERAL, np.int32)
 
 
 class PDQN(Learner):
-    def __init__(self, setup, cfg, obs_size):
-        super().__init__(setup, cfg, obs_size)
+    def __init__(self, mode, cfg, obs_size):
+        super().__init__(mode, cfg, obs_size)
         self.critic = HybridCritic(self.n_choices, cfg.critic_hidden)
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
 

@@ -5,17 +5,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from optdrive.agents.base import Learner
+from optdrive.options.modes import Mode
 
 
 @dataclass(frozen=True, eq=False)
 class LearnerPolicy:
-    """Base of the policies a learner drives: its mode is the learner's setup."""
+    """Base of the policies a learner drives: its mode is the learner's."""
 
     learner: Learner
 
     @property
-    def mode(self) -> str:
-        return self.learner.setup
+    def mode(self) -> Mode:
+        return self.learner.mode
 
 
 class GreedyPolicy(LearnerPolicy):

@@ -4,6 +4,9 @@ continuous  STD3: TD3 over the bounded low-level action (De Cooman et al. 2023)
 options     intra-option clipped double DQN over the 6 options (Algorithm 1)
 combined    the same over the 16 (O_v, O_d) pairs (Algorithm 2)
 hybrid      P-DQN over (Delta-v~, O_d) (Algorithm 3)
+
+A new way to drive registers its mode (`options.modes.register_mode`) and its learner here
+(`register_learner`).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from optdrive.agents.config import AgentConfig
 from optdrive.agents.options_dqn import OptionsDQN
 from optdrive.agents.pdqn import PDQN
 from optdrive.agents.td3 import TD3
-from optdrive.options.modes import MODES, get_mode
+from optdrive.options.modes import MODES, Mode, get_mode
 
 LEARNERS: dict[str, type[Learner]] = {
     "continuous": TD3,
@@ -23,10 +26,20 @@ LEARNERS: dict[str, type[Learner]] = {
 }
 
 SETUPS = tuple(MODES)
-"""The four setups of the paper: one per mode, named after it."""
+"""The four setups of the paper: one per mode, named after it (a setup is the name of a
+mode as configs, results and the CLI spell it; see `options.modes`)."""
 
 
-def make_learner(setup: str, cfg: AgentConfig, obs_size: int) -> Learner:
-    """The learner of `setup` (one of SETUPS) for observations of obs_size."""
-    get_mode(setup)  # the error names the choices
-    return LEARNERS[setup](setup, cfg, obs_size)
+def register_learner(mode: Mode | str, learner: type[Learner]) -> None:
+    """Drive the registered mode `mode` with `learner` (a Learner subclass)."""
+    if not (isinstance(learner, type) and issubclass(learner, Learner)):
+        raise TypeError(f"learner={learner!r}: must be a subclass of Learner")
+    LEARNERS[get_mode(mode).name] = learner
+
+
+def make_learner(mode: Mode | str, cfg: AgentConfig, obs_size: int) -> Learner:
+    """The learner of `mode` (a registered Mode or its name) for observations of obs_size."""
+    m = get_mode(mode)  # the error names the choices
+    if m.name not in LEARNERS:
+        raise ValueError(f"mode={m.name!r}: no learner is registered for it")
+    return LEARNERS[m.name](m, cfg, obs_size)

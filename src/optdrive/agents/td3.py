@@ -28,8 +28,8 @@ from optdrive.agents.targets import smoothness, td3_target
 
 
 class TD3(Learner):
-    def __init__(self, setup, cfg, obs_size):
-        super().__init__(setup, cfg, obs_size)
+    def __init__(self, mode, cfg, obs_size):
+        super().__init__(mode, cfg, obs_size)
         self.critic = Critic(cfg.critic_hidden)
         self.actor = Actor(self.cont_dim, cfg.actor_hidden)
 

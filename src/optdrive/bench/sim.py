@@ -111,10 +111,12 @@ def gym_throughput(vehicles=50, steps=1000, repeats=3, seed=0):
     """
     import gymnasium
 
-    import optdrive  # noqa: F401  (registers the id)
+    from optdrive.runtime.registration import HIGHWAY_ID, register_gym_envs
+
+    register_gym_envs()
 
     env, params = full_density_env(vehicles, "sorted")
-    genv = gymnasium.make("optdrive/Highway-v0", config=env.config, params=params)
+    genv = gymnasium.make(HIGHWAY_ID, config=env.config, params=params)
     genv.reset(seed=seed)
     genv.action_space.seed(seed)
     actions = [genv.action_space.sample() for _ in range(steps)]
@@ -148,11 +150,13 @@ def vector_throughput(vehicles=50, batch=256, steps=200, repeats=3, devices=0, s
     (the first compiles; the second sees the first's output placement)."""
     import gymnasium
 
-    import optdrive  # noqa: F401  (registers the id)
+    from optdrive.runtime.registration import HIGHWAY_ID, register_gym_envs
+
+    register_gym_envs()
 
     env, params = full_density_env(vehicles, "sorted")
     venv = gymnasium.make_vec(
-        "optdrive/Highway-v0",
+        HIGHWAY_ID,
         num_envs=batch,
         vectorization_mode="vector_entry_point",
         config=env.config,

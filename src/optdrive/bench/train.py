@@ -26,9 +26,11 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-from optdrive.options.modes import MODES
+from optdrive.options.modes import CONTINUOUS, MODES
 
 SETUPS = tuple(MODES)
+BASE = CONTINUOUS.name
+"""The setup the others' speeds are quoted against (the paper's slowdowns)."""
 
 
 @dataclass
@@ -229,7 +231,7 @@ def pair_order(cores: list[int], rounds: int) -> list[tuple[tuple[str, str], tup
     continuous, on the two cores one way, then the other, alternately."""
     a, b = cores
     swaps = [(a, b) if r % 2 == 0 else (b, a) for r in range(rounds)]
-    return [(("continuous", s), cc) for s in SETUPS[1:] for cc in swaps]
+    return [((BASE, s), cc) for s in SETUPS if s != BASE for cc in swaps]
 
 
 def paired_rows(pairs: list[list[dict]]) -> list[dict]:
@@ -241,7 +243,7 @@ def paired_rows(pairs: list[list[dict]]) -> list[dict]:
     for cont, other in pairs:
         ratios[other["setup"]].append(other["seed_steps_per_s"] / cont["seed_steps_per_s"])
     for r in rows:
-        got = ratios[r["setup"]] if r["setup"] != "continuous" else [1.0]
+        got = ratios[r["setup"]] if r["setup"] != BASE else [1.0]
         r["paired_ratios"] = got
         r["vs_continuous"] = sum(got) / len(got)
     return rows
@@ -292,12 +294,12 @@ def run_train_bench(cmd: TrainBench) -> dict:
     import jax
 
     if not cmd.paired:
-        base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == "continuous"), None)
+        base = next((r["seed_steps_per_s"] for r in rows if r["setup"] == BASE), None)
         for r in rows:
             r["vs_continuous"] = r["seed_steps_per_s"] / base if base else None
     # the speed ratio if time went as the gradient step's arithmetic: what to expect of
     # vs_continuous where the dots dominate
-    flops = next((r["update_flops_per_row"] for r in rows if r["setup"] == "continuous"), None)
+    flops = next((r["update_flops_per_row"] for r in rows if r["setup"] == BASE), None)
     for r in rows:
         r["flops_vs_continuous"] = flops / r["update_flops_per_row"] if flops else None
     out = {

@@ -11,17 +11,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from optdrive.options.modes import COMBINED, CONTINUOUS, HYBRID, OPTIONS
 from optdrive.rollout.metrics import COSTS
 
+# the setups the paper's sentences name, by their registered modes
+CONT, OPT, COMB, HYB = (m.name for m in (CONTINUOUS, OPTIONS, COMBINED, HYBRID))
 HOLDS, FAILS, NOT_MEASURED = "holds", "does not hold", "not measured"
-OPTION_SETUPS = ("options", "combined", "hybrid")
+OPTION_SETUPS = (OPT, COMB, HYB)
 CONVERGED_BY = 3e5
 """'About 2e5 steps' read as by 3e5 environment steps per seed."""
 PLATEAU_TOL = 0.1
 """A converged curve stays within this share of its total rise of its later mean."""
 PLATEAU_TAIL = 1e5
 """... for at least this many environment steps after the convergence point."""
-SLOWDOWN = {"options": 0.10, "combined": 0.20, "hybrid": 0.30}
+SLOWDOWN = {OPT: 0.10, COMB: 0.20, HYB: 0.30}
 """The paper's wall-clock slowdowns against continuous; 'roughly' = within SLOWDOWN_TOL."""
 SLOWDOWN_TOL = 0.10
 CENTRED_M = 0.10
@@ -75,7 +78,7 @@ def no_crashes(data):
 def hybrid_best(data):
     claim = "Hybrid options best in evaluation reward, with the lowest spread across seeds"
     tr = data["training"]
-    if "hybrid" not in tr or len(tr) < 2:
+    if HYB not in tr or len(tr) < 2:
         return _row(claim, "needs the hybrid setup and another one", NOT_MEASURED)
     score = {s: float(np.mean(t["final_scores"])) for s, t in tr.items()}
     spread = {s: float(np.ptp(t["final_scores"])) for s, t in tr.items()}
@@ -83,19 +86,19 @@ def hybrid_best(data):
     if min(len(t["final_scores"]) for t in tr.values()) < 2:
         return _row(claim, text + " (one seed: no spread)", NOT_MEASURED)
     best, tight = max(score, key=score.get), min(spread, key=spread.get)
-    ok = best == "hybrid" and tight == "hybrid"
+    ok = best == HYB and tight == HYB
     test = "hybrid has the highest mean and the smallest max - min over seeds"
     text = "mean reward after 2/3 of training: " + text
     if not ok:
         why = []
-        if best != "hybrid":  # by which reward terms, on the tests inside the training range
+        if best != HYB:  # by which reward terms, on the tests inside the training range
             why.append(f"{best} leads hybrid by {score[best] - score['hybrid']:.3f}")
             te, top = data["tests"], data.get("train_density_max")
-            if best in te and "hybrid" in te and top is not None:
-                dens = np.asarray(te["hybrid"]["density"]["densities"], np.float64)
+            if best in te and HYB in te and top is not None:
+                dens = np.asarray(te[HYB]["density"]["densities"], np.float64)
                 inside = np.flatnonzero(dens <= top)
                 if inside.size:
-                    mine, other = te["hybrid"]["density"], te[best]["density"]
+                    mine, other = te[HYB]["density"], te[best]["density"]
                     diff = np.mean(
                         np.asarray(mine["reward_mean"]["mean"], np.float64)[inside]
                         - np.asarray(other["reward_mean"]["mean"], np.float64)[inside]
@@ -105,7 +108,7 @@ def hybrid_best(data):
                         f"densities inside the training range {dens[inside].tolist()}: "
                         f"{diff:+.3f} ({_cost_gap(mine, other, inside)})"
                     )
-        if tight != "hybrid":
+        if tight != HYB:
             why.append(f"{tight} has the smallest spread")
         text += "; why: " + "; ".join(why)
     return _row(claim, text, HOLDS if ok else FAILS, test)
@@ -114,7 +117,7 @@ def hybrid_best(data):
 def convergence(data):
     claim = "Continuous and hybrid converge by about 2e5 steps; single options slower"
     tr = data["training"]
-    if not {"continuous", "hybrid", "options"} <= set(tr):
+    if not {CONT, HYB, OPT} <= set(tr):
         return _row(claim, "needs the continuous, hybrid and options setups", NOT_MEASURED)
     conv = {s: convergence_step(t["env_steps"], t["reward_mean"]) for s, t in tr.items()}
     text = "; ".join(f"{s} {conv[s]:.3g}" for s in tr) + " steps (nan: not settled)"
@@ -123,12 +126,12 @@ def convergence(data):
         f"mean for >= {PLATEAU_TAIL:.0e} steps; continuous and hybrid by {CONVERGED_BY:.0e}, "
         "options later (or never)"
     )
-    total = tr["hybrid"]["env_steps"][-1]
+    total = tr[HYB]["env_steps"][-1]
     if total < CONVERGED_BY + PLATEAU_TAIL:
         why = f"; training stopped at {total:.3g} steps per seed (too short to tell)"
         return _row(claim, text + why, NOT_MEASURED, test)
-    fast = max(conv["continuous"], conv["hybrid"])  # NaN if either never settles
-    ok = fast <= CONVERGED_BY and not conv["options"] <= fast
+    fast = max(conv[CONT], conv[HYB])  # NaN if either never settles
+    ok = fast <= CONVERGED_BY and not conv[OPT] <= fast
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
@@ -192,7 +195,7 @@ def lane_changes(data):
     te = data["tests"]
     parts, ok, missing = [], True, []
     stds = {}
-    for s in (*OPTION_SETUPS, "continuous"):
+    for s in (*OPTION_SETUPS, CONT):
         if s not in data["training"]:
             continue
         lc = te[s]["lane_changes"]
@@ -217,18 +220,18 @@ def lane_changes(data):
         "new one; option setups: mean in [4, 6] s, std <= 0.5 s, overshoot <= 0.1 m; "
         "continuous: a larger std than each option setup"
     )
-    if missing or "continuous" not in stds or not set(OPTION_SETUPS) & set(stds):
+    if missing or CONT not in stds or not set(OPTION_SETUPS) & set(stds):
         why = f" (no lane changes: {', '.join(missing)})" if missing else ""
         return _row(claim, text + why, NOT_MEASURED, test)
-    ok &= all(stds["continuous"] > stds[s] for s in OPTION_SETUPS if s in stds)
+    ok &= all(stds[CONT] > stds[s] for s in OPTION_SETUPS if s in stds)
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def combined_speed_change(data):
     claim = "The combined policy changes speed during lane changes a measurable share of the time"
-    if "combined" not in data["training"]:
+    if COMB not in data["training"]:
         return _row(claim, "needs the combined setup", NOT_MEASURED)
-    share = data["tests"]["combined"]["speed_change_share"]
+    share = data["tests"][COMB]["speed_change_share"]
     if share is None or not np.isfinite(share):
         return _row(claim, "the combined policy changed no lanes", NOT_MEASURED)
     return _row(
@@ -246,11 +249,11 @@ def _density_means(data, setup, metric):
 
 def high_density_best(data):
     claim = "Continuous and hybrid outperform the other policies at densities not seen in training"
-    need = {"continuous", "hybrid", "options", "combined"}
+    need = {CONT, HYB, OPT, COMB}
     if not need <= set(data["training"]):
         return _row(claim, "needs all four setups", NOT_MEASURED)
     top = data.get("train_density_max")
-    dens, _ = _density_means(data, "hybrid", "reward_mean")
+    dens, _ = _density_means(data, HYB, "reward_mean")
     sel = dens > top if top is not None else np.zeros_like(dens, bool)
     test = f"mean reward over the test densities above the training range (> {top}): "
     test += "continuous and hybrid each above options and combined"
@@ -258,14 +261,14 @@ def high_density_best(data):
         return _row(claim, "no test density above the training range", NOT_MEASURED, test)
     score = {s: float(_density_means(data, s, "reward_mean")[1][sel].mean()) for s in need}
     text = "; ".join(f"{s} {score[s]:.3f}" for s in sorted(score)) + f" at {dens[sel].tolist()}"
-    rival = max(("options", "combined"), key=score.get)
-    ok = min(score["continuous"], score["hybrid"]) > score[rival]
+    rival = max((OPT, COMB), key=score.get)
+    ok = min(score[CONT], score[HYB]) > score[rival]
     if not ok:  # which reward terms the losing one gives up against the better option setup
         te, idx = data["tests"], np.flatnonzero(sel)
         why = [
             f"{s} against {rival}: {score[s] - score[rival]:+.3f} "
             f"({_cost_gap(te[s]['density'], te[rival]['density'], idx)})"
-            for s in ("continuous", "hybrid")
+            for s in (CONT, HYB)
             if score[s] <= score[rival]
         ]
         text += "; why, by reward term: " + "; ".join(why)
@@ -275,16 +278,16 @@ def high_density_best(data):
 def wall_clock(data):
     claim = "Options, combined and hybrid train about 10 / 20 / 30 % slower than continuous"
     tr = data["training"]
-    if not {"continuous", *SLOWDOWN} <= set(tr):
+    if not {CONT, *SLOWDOWN} <= set(tr):
         return _row(claim, "needs all four setups", NOT_MEASURED)
-    base = tr["continuous"]["train_wall_s"]
+    base = tr[CONT]["train_wall_s"]
     slow = {s: tr[s]["train_wall_s"] / base - 1.0 for s in SLOWDOWN}
     text = "; ".join(f"{s} {slow[s]:+.0%}" for s in SLOWDOWN) + " (training wall-clock)"
     ok = all(abs(slow[s] - SLOWDOWN[s]) <= SLOWDOWN_TOL for s in SLOWDOWN)
     test = f"each slowdown within {SLOWDOWN_TOL:.0%} of the paper's"
     phases = _setup_phases(data.get("units", {}))
-    if not ok and "continuous" in phases:  # which phases of the units carry the slowdown
-        base_p = phases["continuous"]
+    if not ok and CONT in phases:  # which phases of the units carry the slowdown
+        base_p = phases[CONT]
         why = []
         for s in SLOWDOWN:
             if s in phases:
@@ -317,23 +320,23 @@ def _setup_phases(units: dict) -> dict:
 def option_setups_centred(data):
     claim = "Option setups stay centred in their lane (almost no deviation from the centre)"
     setups = [s for s in OPTION_SETUPS if s in data["training"]]
-    if not setups or "continuous" not in data["training"]:
+    if not setups or CONT not in data["training"]:
         return _row(claim, "needs the continuous setup and an option setup", NOT_MEASURED)
     off = {
         s: float(np.nanmean(_density_means(data, s, "centre_offset")[1])) for s in data["training"]
     }
     text = "; ".join(f"{s} {off[s]:.3f} m" for s in off) + " (mean over the test densities)"
-    ok = all(off[s] <= CENTRED_M and off[s] < off["continuous"] for s in setups)
+    ok = all(off[s] <= CENTRED_M and off[s] < off[CONT] for s in setups)
     test = f"each option setup below {CENTRED_M} m and below continuous"
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def right_lane_falls(data):
     claim = "Continuous and hybrid use the right lane less in denser traffic"
-    if not {"continuous", "hybrid"} <= set(data["training"]):
+    if not {CONT, HYB} <= set(data["training"]):
         return _row(claim, "needs the continuous and hybrid setups", NOT_MEASURED)
     slopes = {}
-    for s in ("continuous", "hybrid"):
+    for s in (CONT, HYB):
         x, y = _density_means(data, s, "right_lane_share")
         ok = np.isfinite(y)
         slopes[s] = float(np.polyfit(x[ok], y[ok], 1)[0]) if ok.sum() >= 2 else float("nan")
@@ -348,7 +351,7 @@ def velocity_profiles(data):
         "options show discrete jumps"
     )
     te, tr = data["tests"], data["training"]
-    if not {"hybrid", "options", "combined"} <= set(tr):
+    if not {HYB, OPT, COMB} <= set(tr):
         return _row(claim, "needs the hybrid, options and combined setups", NOT_MEASURED)
     rms, jumps, split = {}, {}, {}
     for s in tr:
@@ -369,7 +372,7 @@ def velocity_profiles(data):
         split[s].append(int((np.abs(da[side]) > JUMP_MS2).sum()))
     text = "; ".join(f"{s}: RMS jerk {rms[s]:.2f} m/s^3, {jumps[s]} jumps" for s in tr)
     smoothest = min(rms, key=rms.get)
-    ok = smoothest == "hybrid" and jumps["options"] > 0 and jumps["combined"] > 0
+    ok = smoothest == HYB and jumps[OPT] > 0 and jumps[COMB] > 0
     test = (
         "hybrid has the lowest RMS jerk of the speed; options and combined each at least one "
         f"step where the acceleration changes by > {JUMP_MS2} m/s^2"

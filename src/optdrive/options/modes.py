@@ -1,11 +1,16 @@
-"""The four ways to drive (paper, Fig. 4): one registry of their action interfaces.
+"""The ways to drive (paper, Fig. 4): one registry of master-action interfaces.
 
-Every other place (the hierarchy, the learners, Gymnasium, the benchmarks, the CLI, the
-experiments) takes the modes, their sizes and their action formats from `MODES`.
+A `Mode` is everything that differs between the ways to drive: the master action's format,
+the options it may choose (Safe is evaluated for these only), which choices are open, and
+how a master action becomes the low-level action. Everything else (the hierarchy, the
+learners, Gymnasium, the benchmarks, the CLI, the experiments) takes a Mode from `MODES`
+and asks it; nothing outside this module branches on a mode's name. A fifth way to drive
+is one new subclass registered with `register_mode` (and a learner for it in
+`agents.registry`).
 
 A master action is stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int in
-[0, n_choices)) (the replay buffer's format); `Mode.master` turns the pair into what
-`HierarchicalEnv.step` takes:
+[0, n_choices)) (the replay buffer's and Gymnasium's format); `Mode.master` turns the pair
+into what `HierarchicalEnv.step` takes:
   continuous  C = 2, n = 1   x (2,)                 (Delta-v, Delta-d) through sigma_pwl
   options     C = 0, n = 6   o ()                   one option for both directions
   combined    C = 0, n = 16  a () = 4 i_v + i_d     (O_v[i_v], O_d[i_d])
@@ -17,13 +22,22 @@ of the action mask (continuous: one always-open entry).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from optdrive.options.core import LATERAL, LONGITUDINAL, N_OPTIONS, OPTION_NAMES
+from optdrive.options import core
+from optdrive.options.core import LATERAL, LONGITUDINAL, N_OPTIONS, OPTION_NAMES, OptionStatus
+from optdrive.sim.env import Env
 
 N_LAT = len(LATERAL)
+# NumPy, not jnp: importing this module must not start the JAX backend (the CLI sets the
+# host device count before that)
+_ALL = np.arange(N_OPTIONS, dtype=np.int32)
+_LONG = np.array(LONGITUDINAL, np.int32)
+_LAT = np.array(LATERAL, np.int32)
 
 
 def combined_index(i_v, i_d):
@@ -36,9 +50,56 @@ def combined_pair(a):
     return a // N_LAT, a % N_LAT
 
 
+# ---- choosing among options (one direction) ---------------------------------------------
+def open_choices(st: OptionStatus, prev, choices):
+    """(K,) open choices among option ids `choices` (K,) given the active id `prev` ()
+    (-1: none), and whether `prev` terminates (): a new option is chosen only where the
+    active one terminates; until then only the active one is open."""
+    choices = jnp.asarray(choices)
+    term = (prev < 0) | st.terminates[jnp.maximum(prev, 0)]
+    hot = choices == prev
+    return jnp.where(term, st.available[choices], hot), term
+
+
+def choose(st: OptionStatus, prev, choices, pick):
+    """(chosen option id (), overridden (), termination reason of prev ()) for the pick ()
+    among `choices`: a pick outside the open choices keeps the active option, or takes the
+    emergency option where the active one terminates."""
+    choices = jnp.asarray(choices)
+    mask, term = open_choices(st, prev, choices)
+    pick = jnp.clip(pick, 0, choices.shape[0] - 1)
+    ok = mask[pick]
+    chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
+    reason = jnp.where(prev < 0, core.CONTINUES, st.reason[jnp.maximum(prev, 0)])
+    reason = jnp.where(term & (prev >= 0), reason, core.CONTINUES)
+    return chosen.astype(jnp.int32), ~ok, reason
+
+
+class StepRefs(NamedTuple):
+    """What a mode reads of one step to turn its master action into the low-level action.
+
+    dv, dd (N_OPTIONS,): each option's reference (Delta-v m/s, Delta-d m) in `sim`
+    (options.policies.references); status: the options' status in `sim`."""
+
+    env: Env
+    sim: Any  # SimState
+    params: Any  # EnvParams
+    status: OptionStatus
+    dv: jnp.ndarray
+    dd: jnp.ndarray
+
+    def action(self, dv, dd):
+        """The normalised low-level action (2,) that asks for the references (dv, dd)."""
+        return self.env.reference_to_action(self.sim, dv, dd, self.params)
+
+
+# ---- the modes -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Mode:
-    """One action interface of the master policy (static: hashable, no arrays)."""
+    """One action interface of the master policy (static: hashable, no arrays).
+
+    Subclasses implement `mask`, `low_level`, `master`, `choice_names` and the two labels
+    used in error messages; the base derives the rest from cont_dim and n_choices."""
 
     name: str
     cont_dim: int
@@ -48,41 +109,39 @@ class Mode:
     options: tuple[int, ...]
     """The options this mode can choose: Safe is evaluated for these only."""
 
-    @property
-    def discrete(self) -> bool:
-        """Whether the master makes a discrete choice (an option or a pair of them)."""
-        return self.name != "continuous"
+    discrete: ClassVar[bool] = True
+    """Whether the master makes a discrete choice (an option or a pair of them)."""
+    direct: ClassVar[bool] = False
+    """Whether the master's action is the low-level action itself (no options): then the
+    simulator is driven directly and its state needs no hierarchy around it."""
+    cont_label: ClassVar[str] = "continuous part"
+    """What the continuous part is, for error messages."""
+    choice_label: ClassVar[str] = "choice"
+    """What the discrete choice is, for error messages."""
+
+    def __str__(self) -> str:
+        return self.name
 
     @property
     def choice_names(self) -> tuple[str, ...]:
-        """A name per entry of the action mask: options 'lane_left', combined
-        'vel_up+lane_left' (O_v[i_v]+O_d[i_d]), hybrid 'mu+lane_left', continuous 'mu'."""
-        if self.name == "continuous":
-            return ("mu",)
-        if self.name == "options":
-            return OPTION_NAMES
-        if self.name == "hybrid":
-            return tuple(f"mu+{OPTION_NAMES[o]}" for o in LATERAL)
-        pairs = (combined_pair(a) for a in range(self.n_choices))
-        return tuple(
-            f"{OPTION_NAMES[LONGITUDINAL[i]]}+{OPTION_NAMES[LATERAL[j]]}" for i, j in pairs
-        )
+        """A name per entry of the action mask."""
+        raise NotImplementedError
+
+    def mask(self, st: OptionStatus, active) -> jnp.ndarray:
+        """Open master choices (n_choices,) bool given the status and the active ids (2,)."""
+        raise NotImplementedError
+
+    def low_level(self, refs: StepRefs, active, action):
+        """Master action -> (normalised low-level action (2,), new active ids (2,), info
+        with "option_overridden" () and, where options run, "termination_reason" (2,))."""
+        raise NotImplementedError
 
     def master(self, a_cont, a_disc):
         """Stored pair (a_cont (C,), a_disc ()) -> the master action of HierarchicalEnv."""
-        if self.name == "continuous":
-            return a_cont
-        if self.name == "hybrid":
-            return (a_cont[0], a_disc)
-        return a_disc
+        raise NotImplementedError
 
     def pair(self, action):
         """Master action -> stored pair (a_cont (C,) float32, a_disc () int32)."""
-        if self.name == "continuous":
-            return jnp.asarray(action, jnp.float32), jnp.zeros((), jnp.int32)
-        if self.name == "hybrid":
-            x, pick = action
-            return jnp.reshape(jnp.asarray(x, jnp.float32), (1,)), jnp.asarray(pick, jnp.int32)
         return jnp.zeros(0, jnp.float32), jnp.asarray(action, jnp.int32)
 
     def random(self, key, mask):
@@ -94,17 +153,145 @@ class Mode:
         return self.master(x, pick.astype(jnp.int32))
 
 
-MODES: dict[str, Mode] = {
-    "continuous": Mode("continuous", 2, 1, ()),
-    "options": Mode("options", 0, N_OPTIONS, tuple(range(N_OPTIONS))),
-    "combined": Mode("combined", 0, len(LONGITUDINAL) * N_LAT, tuple(range(N_OPTIONS))),
-    "hybrid": Mode("hybrid", 1, N_LAT, LATERAL),
-}
-"""The four modes by name, in the paper's order."""
+@dataclass(frozen=True)
+class Continuous(Mode):
+    """The master's action is the low-level action x (2,) through sigma_pwl (STD3)."""
+
+    discrete: ClassVar[bool] = False
+    direct: ClassVar[bool] = True
+    cont_label: ClassVar[str] = "(Delta-v, Delta-d)"
+
+    @property
+    def choice_names(self):
+        return ("mu",)
+
+    def mask(self, st, active):
+        return jnp.ones(1, bool)
+
+    def low_level(self, refs, active, action):
+        return jnp.asarray(action, jnp.float32), active, {"option_overridden": jnp.zeros((), bool)}
+
+    def master(self, a_cont, a_disc):
+        return a_cont
+
+    def pair(self, action):
+        return jnp.asarray(action, jnp.float32), jnp.zeros((), jnp.int32)
 
 
-def get_mode(name: str) -> Mode:
-    """The registered mode `name`; a ValueError naming the choices otherwise."""
-    if name not in MODES:
-        raise ValueError(f"mode={name!r}: must be one of {tuple(MODES)}")
-    return MODES[name]
+@dataclass(frozen=True)
+class Options(Mode):
+    """One option for both directions, chosen where the active one terminates."""
+
+    choice_label: ClassVar[str] = "option"
+
+    @property
+    def choice_names(self):
+        return OPTION_NAMES
+
+    def mask(self, st, active):
+        return open_choices(st, active[0], _ALL)[0]
+
+    def low_level(self, refs, active, action):
+        pick = jnp.asarray(action, jnp.int32)
+        o, over, why = choose(refs.status, active[0], _ALL, pick)
+        info = {"option_overridden": over, "termination_reason": jnp.stack([why, why])}
+        return refs.action(refs.dv[o], refs.dd[o]), jnp.stack([o, o]), info
+
+    def master(self, a_cont, a_disc):
+        return a_disc
+
+
+@dataclass(frozen=True)
+class Combined(Mode):
+    """A pair (O_v[i_v], O_d[i_d]) as one choice a = 4 i_v + i_d; each direction's option
+    is kept until it terminates."""
+
+    choice_label: ClassVar[str] = "(O_v, O_d) pair"
+
+    @property
+    def choice_names(self):
+        pairs = (combined_pair(a) for a in range(self.n_choices))
+        return tuple(
+            f"{OPTION_NAMES[LONGITUDINAL[i]]}+{OPTION_NAMES[LATERAL[j]]}" for i, j in pairs
+        )
+
+    def mask(self, st, active):
+        mv = open_choices(st, active[0], _LONG)[0]
+        md = open_choices(st, active[1], _LAT)[0]
+        return (mv[:, None] & md[None, :]).reshape(-1)
+
+    def low_level(self, refs, active, action):
+        i_v, i_d = combined_pair(jnp.asarray(action, jnp.int32))
+        ov, over_v, why_v = choose(refs.status, active[0], _LONG, i_v)
+        od, over_d, why_d = choose(refs.status, active[1], _LAT, i_d)
+        info = {
+            "option_overridden": over_v | over_d,
+            "termination_reason": jnp.stack([why_v, why_d]),
+        }
+        return refs.action(refs.dv[ov], refs.dd[od]), jnp.stack([ov, od]), info
+
+    def master(self, a_cont, a_disc):
+        return a_disc
+
+
+@dataclass(frozen=True)
+class Hybrid(Mode):
+    """Delta-v through sigma_pwl (one continuous part) and a lateral option O_d[i_d]."""
+
+    cont_label: ClassVar[str] = "normalised Delta-v"
+    choice_label: ClassVar[str] = "lateral option"
+
+    @property
+    def choice_names(self):
+        return tuple(f"mu+{OPTION_NAMES[o]}" for o in LATERAL)
+
+    def mask(self, st, active):
+        return open_choices(st, active[1], _LAT)[0]
+
+    def low_level(self, refs, active, action):
+        x_v, pick = action
+        od, over, why_d = choose(refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32))
+        x = jnp.stack([jnp.asarray(x_v, jnp.float32), 0.0])
+        dv = refs.env.action_to_reference(refs.sim, x, refs.params)[0]
+        active = jnp.stack([-jnp.ones((), jnp.int32), od])
+        info = {
+            "option_overridden": over,
+            "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
+        }
+        return refs.action(dv, refs.dd[od]), active, info
+
+    def master(self, a_cont, a_disc):
+        return (a_cont[0], a_disc)
+
+    def pair(self, action):
+        x, pick = action
+        return jnp.reshape(jnp.asarray(x, jnp.float32), (1,)), jnp.asarray(pick, jnp.int32)
+
+
+CONTINUOUS = Continuous("continuous", 2, 1, ())
+OPTIONS = Options("options", 0, N_OPTIONS, tuple(range(N_OPTIONS)))
+COMBINED = Combined("combined", 0, len(LONGITUDINAL) * N_LAT, tuple(range(N_OPTIONS)))
+HYBRID = Hybrid("hybrid", 1, N_LAT, LATERAL)
+
+MODES: dict[str, Mode] = {m.name: m for m in (CONTINUOUS, OPTIONS, COMBINED, HYBRID)}
+"""The registered modes by name: the paper's four, in its order, then any registered."""
+
+
+def register_mode(mode: Mode) -> Mode:
+    """Add `mode` to MODES (a ValueError if its name is taken by another mode)."""
+    if not isinstance(mode, Mode):
+        raise TypeError(f"mode={mode!r}: must be a Mode")
+    if MODES.get(mode.name, mode) != mode:
+        raise ValueError(f"mode={mode.name!r}: a different mode is registered under that name")
+    MODES[mode.name] = mode
+    return mode
+
+
+def get_mode(mode: str | Mode) -> Mode:
+    """The registered mode named `mode` (a Mode is returned as it is); a ValueError naming
+    the choices otherwise."""
+    if isinstance(mode, Mode):
+        return mode
+    if mode not in MODES:
+        raise ValueError(f"mode={mode!r}: must be one of {tuple(MODES)}")
+    return MODES[mode]

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from optdrive.options.hierarchy import HierarchicalEnv
+from optdrive.options.modes import get_mode
 from optdrive.rollout.policy import Policy
 from optdrive.sim.env import select_tree
 from optdrive.sim.reward import ego_headway_gap, right_lane_open
@@ -111,8 +112,10 @@ def rollout(
     parameters; probe(hier_state, params) -> pytree: recorded in every state the policy
     acts in (diagnostics). Returns a Trajectory with leaves (T,).
     """
-    if policy.mode != he.mode:
-        raise ValueError(f"policy drives mode={policy.mode!r}, the env mode={he.mode!r}")
+    if get_mode(policy.mode) != he.mode:
+        raise ValueError(
+            f"policy drives mode={get_mode(policy.mode).name!r}, the env mode={he.mode.name!r}"
+        )
     params = he.default_params if params is None else params
     road, d_max = he.env.road, he.env.config.d_max
     k_reset, k_run = jax.random.split(key)

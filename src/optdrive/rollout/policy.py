@@ -1,7 +1,7 @@
 """Policies: what drives the ego through a `HierarchicalEnv` in a rollout.
 
-A policy is any object with a `mode` (the action interface it drives, a key of
-`options.modes.MODES`) and a pure method
+A policy is any object with a `mode` (the `Mode` it drives, from `options.modes.MODES`)
+and a pure method
 
     act(key, state: HierState, obs (O,), params, env_params) -> master action of that mode
 
@@ -13,20 +13,20 @@ be vmapped over seeds; None for the fixed drivers), `env_params` the episode's E
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
 
 from optdrive.options.hierarchy import HierState
-from optdrive.options.modes import get_mode
+from optdrive.options.modes import CONTINUOUS, Mode, get_mode
 from optdrive.sim.env import Env
 from optdrive.sim.idm_ego import idm_ego_action
 
 
 class Policy(Protocol):
-    mode: str
+    mode: Mode
 
     def act(self, key, state: HierState, obs, params, env_params) -> Any: ...
 
@@ -35,17 +35,20 @@ class Policy(Protocol):
 class RandomPolicy:
     """Uniformly random master: continuous parts in [-1, 1], a uniform open choice."""
 
-    mode: str = "continuous"
+    mode: Mode = CONTINUOUS
+
+    def __post_init__(self):
+        object.__setattr__(self, "mode", get_mode(self.mode))  # a name is looked up
 
     def act(self, key, state, obs, params, env_params):
-        return get_mode(self.mode).random(key, state.mask)
+        return self.mode.random(key, state.mask)
 
 
 @dataclass(frozen=True)
 class ZeroPolicy:
     """Low-level action 0 (continuous mode): keep speed and offset, within the bounds."""
 
-    mode: str = "continuous"
+    mode: Mode = field(default=CONTINUOUS, init=False)
 
     def act(self, key, state, obs, params, env_params):
         return jnp.zeros(2, jnp.float32)
@@ -61,7 +64,7 @@ class SweepPolicy:
     built up, as the one learned ego that left the road did. Speed: uniformly random.
     """
 
-    mode: str = "continuous"
+    mode: Mode = field(default=CONTINUOUS, init=False)
 
     def act(self, key, state, obs, params, env_params):
         sim = state.sim
@@ -88,7 +91,7 @@ class ChoicePolicy:
             raise ValueError(f"policies: must all drive one mode, got {sorted(modes)}")
 
     @property
-    def mode(self) -> str:
+    def mode(self) -> Mode:
         return self.policies[0].mode
 
     def act(self, key, state, obs, params, env_params):
@@ -103,7 +106,7 @@ class IDMPolicy:
     limit, handed to the env as a normalised action so the safety bounds still apply."""
 
     env: Env
-    mode: str = "continuous"
+    mode: Mode = field(default=CONTINUOUS, init=False)
 
     def act(self, key, state, obs, params, env_params):
         return idm_ego_action(self.env, state.sim, env_params)
@@ -113,13 +116,14 @@ FIXED = ("idm", "random", "sweep", "zero")
 """Names of the fixed (not learned) policies, for `fixed_policy`."""
 
 
-def fixed_policy(name: str, env: Env, mode: str = "continuous") -> Policy:
-    """The fixed policy `name` (one of FIXED) driving `mode` (idm, sweep and zero: continuous)."""
-    get_mode(mode)
+def fixed_policy(name: str, env: Env, mode: Mode | str = CONTINUOUS) -> Policy:
+    """The fixed policy `name` (one of FIXED) driving `mode` (idm, sweep and zero drive the
+    low-level action: a `direct` mode, continuous)."""
+    mode = get_mode(mode)
     if name == "random":
         return RandomPolicy(mode)
     if name not in FIXED:
         raise ValueError(f"policy={name!r}: must be one of {FIXED}")
-    if mode != "continuous":
-        raise ValueError(f"policy={name!r} drives the continuous mode, not mode={mode!r}")
+    if mode != CONTINUOUS:
+        raise ValueError(f"policy={name!r} drives the continuous mode, not mode={mode.name!r}")
     return {"idm": IDMPolicy(env), "sweep": SweepPolicy(), "zero": ZeroPolicy()}[name]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 
 from optdrive.runtime import xla
 from optdrive.runtime.xla import backend_started
@@ -90,6 +91,34 @@ def cache(maxsize: int = 8):
     return wrap
 
 
+def cache_by(key, maxsize: int = 32):
+    """Like `cache`, for functions whose arguments are not all hashable: the entry is
+    looked up by key(*args) (e.g. an Env's config and a mode), and computed once per key
+    under a lock (compiling the same program twice in two threads is waste)."""
+
+    def wrap(fn):
+        lock = threading.RLock()
+
+        @functools.lru_cache(maxsize=maxsize)
+        def slot(_k):
+            return {}
+
+        @functools.wraps(fn)
+        def cached(*args):
+            k = key(*args)
+            with lock:
+                box = slot(k)
+                if "value" not in box:
+                    box["value"] = fn(*args)
+                return box["value"]
+
+        cached.cache_clear = slot.cache_clear
+        _CACHES.append(cached)
+        return cached
+
+    return wrap
+
+
 def clear_caches() -> None:
     """Forget every compiled program: optdrive's caches and JAX's."""
     import jax
@@ -103,6 +132,7 @@ __all__ = [
     "BackendStartedError",
     "backend_started",
     "cache",
+    "cache_by",
     "clear_caches",
     "configure",
     "use_compile_cache",

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from optdrive.agents.config import AgentConfig
-from optdrive.agents.registry import SETUPS
+from optdrive.agents.registry import LEARNERS
 from optdrive.sim.config import (
     TRAFFIC_MIXES,
     EnvParams,
@@ -75,8 +75,8 @@ class TrainConfig:
     """Learner hyperparameters."""
 
     def __post_init__(self):
-        if self.setup not in SETUPS:
-            raise ValueError(f"setup={self.setup!r}: must be one of {SETUPS}")
+        if self.setup not in LEARNERS:  # the registered modes that have a learner
+            raise ValueError(f"setup={self.setup!r}: must be one of {tuple(LEARNERS)}")
         positive = ("seeds", "episodes", "episode_steps", "buffer_size", "eval_every")
         for name in positive + ("eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
