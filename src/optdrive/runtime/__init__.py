@@ -112,7 +112,7 @@ def cache_by(key, maxsize: int = 32):
                     box["value"] = fn(*args)
                 return box["value"]
 
-        cached.cache_clear = slot.cache_clear
+        cached.cache_clear, cached.cache_info = slot.cache_clear, slot.cache_info
         _CACHES.append(cached)
         return cached
 
