@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
-from optdrive.agents.policy import LearnerPolicy
+from optdrive.agents.greedy import LearnerPolicy
 from optdrive.options.core import LL, LR, VD, VI, E, M
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import rollout, rollouts

@@ -56,7 +56,7 @@ def test_returns_to_go_discounts_the_rest_of_the_episode():
 @pytest.mark.parametrize("choice", [1, 4])  # maintain, lane_left: both open at the start
 def test_first_choice_policy_takes_its_choice_in_the_first_state_only(choice):
     from optdrive.agents.config import AgentConfig
-    from optdrive.agents.policy import GreedyPolicy
+    from optdrive.agents.greedy import GreedyPolicy
     from optdrive.agents.registry import make_learner
 
     lrn = make_learner("options", AgentConfig(), OT.obs_size)
@@ -134,7 +134,7 @@ def test_lane_left_at_forces_a_lane_left_choice_at_its_step_only(setup):
     is lane_left (hybrid: with the greedy speed parameter); at any other step, or with
     t_force = -1, exactly the greedy action."""
     from optdrive.agents.config import AgentConfig
-    from optdrive.agents.policy import GreedyPolicy
+    from optdrive.agents.greedy import GreedyPolicy
     from optdrive.agents.registry import make_learner
     from optdrive.options.modes import get_mode
 

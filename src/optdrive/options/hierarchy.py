@@ -15,7 +15,7 @@ from flax import struct
 
 from optdrive.options.core import OptionParams, OptionStatus, status
 from optdrive.options.modes import MODES, Mode, StepRefs, get_mode
-from optdrive.options.policies import references
+from optdrive.options.references import references
 from optdrive.sim.env import Env, select_tree
 from optdrive.sim.state import SimState
 

@@ -79,7 +79,7 @@ class StepRefs(NamedTuple):
     """What a mode reads of one step to turn its master action into the low-level action.
 
     dv, dd (N_OPTIONS,): each option's reference (Delta-v m/s, Delta-d m) in `sim`
-    (options.policies.references); status: the options' status in `sim`."""
+    (options.references.references); status: the options' status in `sim`."""
 
     env: Env
     sim: Any  # SimState

@@ -8,7 +8,7 @@ and a pure method
 `params` are the policy's own parameters (a learner's network weights: a pytree that can
 be vmapped over seeds; None for the fixed drivers), `env_params` the episode's EnvParams
 (the IDM/MOBIL ego drives by its speed limit and traffic model). The open choices are in
-`state.mask`. Learned policies live with their learners (`agents.policy.GreedyPolicy`).
+`state.mask`. Learned policies live with their learners (`agents.greedy.GreedyPolicy`).
 """
 
 from __future__ import annotations

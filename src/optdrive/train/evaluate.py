@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from optdrive.agents.base import Learner, LearnerState
-from optdrive.agents.policy import GreedyPolicy, LearnerRandomPolicy
+from optdrive.agents.greedy import GreedyPolicy, LearnerRandomPolicy
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.rollout import ChoicePolicy, rollouts
 from optdrive.rollout.metrics import episode_metrics

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from optdrive.agents.base import LearnerState
-from optdrive.agents.policy import GreedyPolicy
+from optdrive.agents.greedy import GreedyPolicy
 from optdrive.options.hierarchy import HierarchicalEnv
 from optdrive.sim.config import EnvParams, at_density, fixed_density
 from optdrive.sim.env import Env
