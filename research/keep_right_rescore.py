@@ -3,7 +3,9 @@ as a markdown table: mean test reward per density of each driver, under the rule
 trained with and under the other one (only the right-lane term changes; the driving is
 the same). From the repository root, on sweep folders that still hold tests/*.npz:
 
-    python -m research.keep_right_rescore runs/kr0 runs/kr1   # keep_right_rule/rescore.md
+    python -m research.keep_right_rescore runs/kr0 runs/kr1
+
+Its table for the keep-right study: `git show 02a35a6:docs/results/keep_right_rule/rescore.md`.
 """
 
 import argparse

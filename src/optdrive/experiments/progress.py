@@ -131,7 +131,7 @@ class WallPace:
     """Each training unit's pace as the parent sees it: wall-clock seconds per episode over
     at least PACE_EPISODES episodes and one evaluation and checkpoint period, so that both
     fall inside. The episodes.csv pace counts the episode programs alone; at the paper
-    budget evaluations and checkpoints are a third of a unit (docs/results/README.md)."""
+    budget evaluations and checkpoints are a sixth of a unit (docs/results/README.md, `paper/`)."""
 
     def __init__(self, sw: Sweep):
         c = sw.train

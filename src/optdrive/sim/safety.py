@@ -234,7 +234,7 @@ def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt,
     # minus e_hi (feasible below 0), its low edge minus e_lo (feasible from 0 up). The two
     # searches run side by side as separate values, not as a stacked axis of 2: under the
     # env vmap that axis is the minor dimension, and the step ran 4 % slower with it
-    # (docs/results/bench/sim_step_ab.py, variant L).
+    # (docs/results/bench/sim_step_ab.txt, variant L).
 
     # each bracket keeps ends where its function was evaluated (or the given ends), so an
     # end returned as a bound is a checked one; brackets without a sign change are decided
