@@ -1,13 +1,14 @@
 """Each claim check on synthetic report data: holds, does not hold, or not measured."""
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from optdrive.experiments import claims as C
 
-DENS = [1.0, 5.0, 12.0, 20.0]  # the last two above the training range (<= 8)
+DENS = [1.0, 5.0, 12.0, 20.0]  # 1 below the training range (3 to 8), the last two above it
 
 
 def lanes(count, mean, std, overshoot):
@@ -57,7 +58,7 @@ def data(steps=5e5):
             "lane_changes": lanes(10, 5.0, 0.1, 0.0)
             if s != "continuous"
             else lanes(10, 3.0, 1.5, 0.4),
-            "speed_change_share": 0.05 if s == "combined" else float("nan"),
+            "speed_change_share": 0.5 if s == "combined" else float("nan"),
             "overtaking": overtaking("steps" if s in ("options", "combined") else "smooth"),
         }
     tests["continuous"]["overtaking"]["v"] = (
@@ -68,7 +69,12 @@ def data(steps=5e5):
         "test_collisions": 0,
         "density": {"densities": DENS, "reward_mean": {"mean": [0.8, 0.7, 0.6, 0.5]}},
     }
-    return {"training": training, "tests": tests, "train_density_max": 8.0}
+    return {
+        "training": training,
+        "tests": tests,
+        "train_density_min": 3.0,
+        "train_density_max": 8.0,
+    }
 
 
 NAMES = [f.__name__ for f in C.CHECKS]
@@ -116,16 +122,30 @@ def test_all_claims_hold_on_data_made_to_fit_them_and_say_how_they_are_judged():
             lambda d: d["tests"]["combined"].update(speed_change_share=0.001),
             "combined_speed_change",
         ),
+        (  # '~50 %': below the band's lower end, 5/12
+            lambda d: d["tests"]["combined"].update(speed_change_share=0.40),
+            "combined_speed_change",
+        ),
+        (  # and above its upper end, 7/12
+            lambda d: d["tests"]["combined"].update(speed_change_share=0.60),
+            "combined_speed_change",
+        ),
         (lambda d: d["training"]["hybrid"].update(train_wall_s=300.0), "wall_clock"),
         (
             lambda d: d["tests"]["hybrid"]["density"]["centre_offset"].update(mean=[0.4] * 4),
             "option_setups_centred",
         ),
-        (
-            lambda d: d["tests"]["hybrid"]["density"]["right_lane_share"].update(
-                mean=[0.4, 0.5, 0.6, 0.7]
+        (  # options' right-lane share falls faster: below hybrid's above the range
+            lambda d: d["tests"]["options"]["density"]["right_lane_share"].update(
+                mean=[0.9, 0.6, 0.3, 0.2]
             ),
-            "right_lane_falls",
+            "right_lane_less",
+        ),
+        (  # hybrid above combined where it counts, below it inside the training range
+            lambda d: d["tests"]["hybrid"]["density"]["right_lane_share"].update(
+                mean=[0.9, 0.2, 0.95, 0.95]
+            ),
+            "right_lane_less",
         ),
         (
             lambda d: d["tests"]["hybrid"].update(overtaking=overtaking("steps")),
@@ -216,7 +236,7 @@ def test_a_failing_row_says_why_and_a_holding_one_does_not():
     row = _row(d, "hybrid_best")
     assert row["verdict"] == C.FAILS
     assert "continuous leads hybrid by 0.110" in row["measured"]
-    assert "[1.0, 5.0]: +0.000 (speed -0.040)" in row["measured"]
+    assert "inside the training range [3, 8], [5.0]: +0.000 (speed -0.040)" in row["measured"]
     assert "continuous has the smallest spread" in row["measured"]
 
 
@@ -258,3 +278,79 @@ def test_a_rough_hybrid_speed_says_where_its_jerk_is():
     inside, outside = (float(x) for x in part.split(" m/s^3")[0].split(" / "))
     assert inside > 0 and outside > 0  # jumps both before and during its lane change
     assert "continuous is smoothest" in row["measured"]
+
+
+def test_every_row_quotes_the_sentence_it_reads():
+    rows = C.claims(data())
+    assert set(C.PAPER) == set(NAMES)
+    assert all(r["paper"] == C.PAPER[n] and r["paper"] for r, n in zip(rows, NAMES, strict=True))
+
+
+def _paper_tex():
+    here = Path(__file__).resolve().parents[2]
+    for root in (here, here.parent):
+        tex = root / "shared" / "paper" / "hybrid-options.tex"
+        if tex.exists():
+            return tex
+    return None
+
+
+@pytest.mark.skipif(_paper_tex() is None, reason="the paper's LaTeX source is not here")
+def test_the_quoted_sentences_are_verbatim_from_the_paper():
+    tex = " ".join(_paper_tex().read_text().split())
+    for name, quote in C.PAPER.items():
+        for part in quote.split(" [...] "):
+            assert part in tex, (name, part)
+
+
+@pytest.mark.parametrize("share", [5 / 12, 0.45, 0.5, 0.55, 7 / 12])
+def test_about_half_accepts_a_share_inside_the_band(share):
+    d = data()
+    d["tests"]["combined"]["speed_change_share"] = share
+    assert verdicts(d)["combined_speed_change"] == C.HOLDS
+
+
+@pytest.mark.parametrize("share", [0.01, 0.307, 0.41, 0.59, 0.9])
+def test_about_half_rejects_a_share_outside_the_band(share):
+    d = data()
+    d["tests"]["combined"]["speed_change_share"] = share
+    row = _row(d, "combined_speed_change")
+    assert row["verdict"] == C.FAILS
+    assert ("below the band" if share < 0.5 else "above the band") in row["measured"]
+
+
+def test_the_right_lane_row_compares_the_setups_above_the_training_range_only():
+    d = data()  # every policy's share falls; options and combined stay higher above 8
+    for s in ("options", "combined"):
+        d["tests"][s]["density"]["right_lane_share"]["mean"] = [0.2, 0.2, 0.6, 0.6]
+    assert verdicts(d)["right_lane_less"] == C.HOLDS  # below them at 12 and 20 (0.45)
+    d["tests"]["combined"]["density"]["right_lane_share"]["mean"] = [0.9, 0.9, 0.44, 0.44]
+    row = _row(d, "right_lane_less")
+    assert row["verdict"] == C.FAILS  # combined now lower than continuous above the range
+    assert "continuous 0.450 is not below combined 0.440" in row["measured"]
+    d["train_density_max"] = 50.0
+    assert verdicts(d)["right_lane_less"] == C.NOT_MEASURED
+
+
+def test_the_training_range_has_two_ends():
+    d = data()
+    assert C.training_range(d)[:2] == (3.0, 8.0)
+    del d["train_density_min"]  # an archive from before the field: its training config
+    d["sweep"] = {"train": {"env": {"density_min": 3.0, "density_max": 8.0}}}
+    assert C.training_range(d) == (3.0, 8.0, "sweep.train.env.density_min, train_density_max")
+    d["sweep"] = {"train": {"density_min": 2.0}}  # a config from before its env section
+    assert C.training_range(d)[0] == 2.0
+    del d["sweep"]
+    assert C.training_range(d) == (None, 8.0, "density_min unknown, train_density_max")
+
+
+def test_density_1_is_outside_a_3_to_8_training_range_and_an_unknown_end_is_said():
+    d = copy.deepcopy(data())
+    d["training"]["continuous"]["final_scores"] = [0.9555, 0.9545]  # leads hybrid
+    row = _row(d, "hybrid_best")
+    assert "[5.0]" in row["measured"] and "[1.0, 5.0]" not in row["measured"]
+    del d["train_density_min"]
+    row = _row(d, "hybrid_best")
+    assert row["verdict"] == C.FAILS
+    assert "the training range is [?, 8] (density_min unknown" in row["measured"]
+    assert "no comparison at the test densities inside it" in row["measured"]

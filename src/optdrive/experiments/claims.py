@@ -1,10 +1,46 @@
 """The paper's claims beside our measurements: holds / does not hold / not measured.
 
-Each check reads the report's data (`report.collect`) and returns one row {claim,
-measured, verdict, test}: `test` says in words what turns the paper's sentence into a
-verdict; a failing row adds, after "why", the measurements that say why it fails (which
-reward terms, which phases, where the jerk is). The thresholds are the module's
-constants; none is tuned to a result.
+Each check reads the report's data (`report.collect`) and returns one row {claim, paper,
+measured, verdict, test}: `paper` quotes the sentence of the paper the row reads, verbatim
+from its LaTeX source (`PAPER`; "[...]" joins sentences); `test` says in words what turns
+that sentence into a verdict; a failing row adds, after "why", the measurements that say
+why it fails (which reward terms, which phases, where the jerk is).
+
+How each threshold was set: each is a reading of the words of the row's sentence, not
+of where a measurement falls, and none may be moved to make a row hold or fail.
+- Carried from earlier versions of this module (their history is in git), each a
+  reading of its sentence: "no crashes": zero ego collisions; "higher average reward and lower
+  variance between the repeated experiments": the highest mean over seeds and the
+  smallest max - min over seeds (the paper's figure shows min-max bands); "approximately
+  2e5 training timesteps": settled by CONVERGED_BY (PLATEAU_TOL, PLATEAU_TAIL say what
+  settled means); "outperform the IDM/MOBIL policy in all circumstances": a higher mean
+  reward at every test density; "at higher traffic densities [...] not seen during
+  training": the test densities above the training range; "takes around 5 s": a mean in
+  [4, 6] s, "almost constant": a std of at most 0.5 s (a tenth of 5 s), "without any
+  overshoot": at most 0.1 m, "highly variable" (continuous): a larger std than each option
+  setup; "roughly 10 % / 20 % / 30 %": within SLOWDOWN_TOL; "almost no deviation from lane
+  center": below CENTRED_M; "discrete jumps": JUMP_MS2; "the smoothest velocity": the
+  lowest RMS jerk.
+- Set in issue 39 from the sentence alone, before the row was recomputed:
+  - SPEED_CHANGE_BAND, for "[it] actively chooses to alter the vehicle's velocity during
+    lane changes ~50 % of the time": "~50 %" is a round figure, so read as a share that
+    a writer would round to one half rather than to the neighbouring simple fractions (a
+    third, two thirds): nearer 1/2 than either, [5/12, 7/12] = [41.7 %, 58.3 %]. A tighter
+    reading (rounded to the nearest 10 %: 45-55 %) is possible; the looser one is taken
+    so that the row does not fail on a reading the sentence does not force. The old test
+    (>= 1 %) read "a measurable share", which the sentence does not say.
+  - The right-lane row, for "In more dense traffic conditions, the rightmost (slower)
+    lane is used less frequently by [continuous and hybrid]. This confirms their slight
+    outperformance compared to other approaches in more congested traffic situations":
+    "less frequently" is comparative, against the other approaches (a fall with density
+    that every policy shows would confirm nothing about them), and "more dense" /
+    "more congested" are the densities of the outperformance row, those above the
+    training range. So: the mean right-lane share over the test densities above the
+    training range, continuous and hybrid each below options and combined. The old test
+    (a negative slope for continuous and hybrid) is true of every policy here.
+  - The training range has two ends (`training_range`): a test density inside it lies
+    between density_min and density_max, so density 1 is outside a 3-8 range (the
+    hybrid-best row's "why" had called it inside, checking the upper end only).
 """
 
 from __future__ import annotations
@@ -35,10 +71,81 @@ from one 0.1 s step to the next (a jerk above 5 m/s^3)."""
 LATERAL_MS = 0.1
 """Moving sideways (a lane change, or the continuous policy's drift): a lateral speed
 above this (m/s); a 3.6 m lane change in 5 s averages 0.7 m/s."""
+SPEED_CHANGE_BAND = (5 / 12, 7 / 12)
+"""'~50 % of the time': nearer one half than a third or two thirds (module docstring)."""
+
+PAPER = {
+    "no_crashes": r"Finally, it should be stressed that all trained policies are completely "
+    r"safe and cause no crashes (in the used simulation environment) both during training "
+    r"and evaluation.",
+    "hybrid_best": r"It is clear the hybrid options approach outperforms the other policies, "
+    r"as it has both a higher average reward and lower variance between the different "
+    r"repeated experiments.",
+    "convergence": r"Both the continuous and hybrid policies quickly converge, after "
+    r"approximately \num{2e5} training timesteps, whereas the single options approach "
+    r"converges much more slowly and might not have fully converged yet at the end of "
+    r"training.",
+    "beats_idm": r"Overall, all policies have very comparable performances and outperform "
+    r"the IDM/MOBIL policy in all circumstances.",
+    "high_density_best": r"The baseline policy over continuous actions and policy over "
+    r"hybrid options seem to outperform the other policies at higher traffic densities "
+    r"(more congestion), not seen during training.",
+    "lane_changes": r"By using constrained option policies for lateral control, we obtain "
+    r"better alignment within the lane and much more desirable lane change manoeuvres, with "
+    r"more gradual transitions and without any overshoot. [...] In particular, the lane "
+    r"change time is almost constant and takes around "
+    r"$\qty{5}{s}$, complying with the intended comfort constraints. In contrast, the "
+    r"baseline policy over continuous actions exhibits highly variable lane change times, "
+    r"with lane change manoeuvres that are often too abrupt.",
+    "combined_speed_change": r"For example, we can observe that the policy over combined "
+    r"options effectively uses the flexibility of combining longitudinal and lateral "
+    r"manoeuvres, as it actively chooses to alter the vehicle's velocity during lane "
+    r"changes $\sim 50\%$ of the time.",
+    "wall_clock": r"Our implementations of the hierarchical approaches seem to be roughly "
+    r"$10\%$ (single), $20\%$ (combined) and $30\%$ (hybrid) slower on average, although "
+    r"further optimizations could potentially accelerate training.",
+    "option_setups_centred": r"Finally, due to the use of constrained options for lateral "
+    r"control, the hierarchical setups achieve better alignment within the lane with "
+    r"almost no deviation from lane center.",
+    "right_lane_less": r"In more dense traffic conditions, the rightmost (slower) lane is "
+    r"used less frequently by the baseline policy over continuous actions and master "
+    r"policy over hybrid options. This confirms their slight outperformance compared to "
+    r"other approaches in more congested traffic situations.",
+    "velocity_profiles": r"The velocity profiles for the policies over single and combined "
+    r"options are less smooth and contain some \sq{discrete jumps}, reducing passenger "
+    r"comfort. [...] Overall the policy over hybrid options scores the best, with the "
+    r"smoothest velocity and position profiles on this overtaking benchmark.",
+}
+"""The paper's sentences each check reads, verbatim from its LaTeX source (by check)."""
 
 
 def _row(claim, measured, verdict, test=""):
     return {"claim": claim, "measured": measured, "verdict": verdict, "test": test}
+
+
+def training_range(data) -> tuple[float | None, float | None, str]:
+    """(density_min, density_max, where they came from) of the run's training traffic
+    (vehicles / km / lane): the report's train_density_min / train_density_max; for an
+    archived results.json written before train_density_min, its training config
+    (sweep.train.env); an end found in neither is None (unknown), never a default."""
+    env = data.get("sweep", {}).get("train", {})
+    env = env.get("env", env)  # configs from before the env section kept the fields flat
+    ends, src = [], []
+    for end in ("min", "max"):
+        if data.get(f"train_density_{end}") is not None:
+            ends.append(float(data[f"train_density_{end}"]))
+            src.append(f"train_density_{end}")
+        elif env.get(f"density_{end}") is not None:
+            ends.append(float(env[f"density_{end}"]))
+            src.append(f"sweep.train.env.density_{end}")
+        else:
+            ends.append(None)
+            src.append(f"density_{end} unknown")
+    return ends[0], ends[1], ", ".join(src)
+
+
+def _range_text(lo, hi) -> str:
+    return f"[{'?' if lo is None else f'{lo:g}'}, {'?' if hi is None else f'{hi:g}'}]"
 
 
 def convergence_step(env_steps, curves, alpha: float = 1.0) -> float:
@@ -93,10 +200,16 @@ def hybrid_best(data):
         why = []
         if best != HYB:  # by which reward terms, on the tests inside the training range
             why.append(f"{best} leads hybrid by {score[best] - score['hybrid']:.3f}")
-            te, top = data["tests"], data.get("train_density_max")
-            if best in te and HYB in te and top is not None:
+            te = data["tests"]
+            lo, hi, src = training_range(data)
+            if best in te and HYB in te and (lo is None or hi is None):
+                why.append(
+                    f"the training range is {_range_text(lo, hi)} ({src}): no comparison "
+                    "at the test densities inside it"
+                )
+            elif best in te and HYB in te:
                 dens = np.asarray(te[HYB]["density"]["densities"], np.float64)
-                inside = np.flatnonzero(dens <= top)
+                inside = np.flatnonzero((dens >= lo) & (dens <= hi))
                 if inside.size:
                     mine, other = te[HYB]["density"], te[best]["density"]
                     diff = np.mean(
@@ -105,7 +218,8 @@ def hybrid_best(data):
                     )
                     why.append(
                         f"the selected hybrid policy against the selected {best} at the test "
-                        f"densities inside the training range {dens[inside].tolist()}: "
+                        f"densities inside the training range {_range_text(lo, hi)}, "
+                        f"{dens[inside].tolist()}: "
                         f"{diff:+.3f} ({_cost_gap(mine, other, inside)})"
                     )
         if tight != HYB:
@@ -228,18 +342,27 @@ def lane_changes(data):
 
 
 def combined_speed_change(data):
-    claim = "The combined policy changes speed during lane changes a measurable share of the time"
+    claim = "The combined policy alters its speed during lane changes about half of the time"
+    lo, hi = SPEED_CHANGE_BAND
+    test = (
+        f"the share of its lane-change-option steps with a velocity-change option active "
+        f"lies in [{lo:.1%}, {hi:.1%}]: '~50 %' read as nearer one half than a third or two "
+        "thirds"
+    )
     if COMB not in data["training"]:
-        return _row(claim, "needs the combined setup", NOT_MEASURED)
+        return _row(claim, "needs the combined setup", NOT_MEASURED, test)
     share = data["tests"][COMB]["speed_change_share"]
     if share is None or not np.isfinite(share):
-        return _row(claim, "the combined policy changed no lanes", NOT_MEASURED)
-    return _row(
-        claim,
-        f"{100 * share:.1f} % of its lane-change steps have a velocity change option active",
-        HOLDS if share >= 0.01 else FAILS,
-        ">= 1 % of its lane-change-option steps",
-    )
+        return _row(claim, "the combined policy changed no lanes", NOT_MEASURED, test)
+    ok = lo <= share <= hi
+    text = f"{share:.1%} of its lane-change steps have a velocity-change option active"
+    if not ok:  # the rest of its lane-change steps: a longitudinal option holding the speed
+        side = "below" if share < lo else "above"
+        text += (
+            f"; why: {side} the band; in the other {1 - share:.1%} its longitudinal option "
+            "holds the speed (maintain or emergency)"
+        )
+    return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def _density_means(data, setup, metric):
@@ -252,11 +375,13 @@ def high_density_best(data):
     need = {CONT, HYB, OPT, COMB}
     if not need <= set(data["training"]):
         return _row(claim, "needs all four setups", NOT_MEASURED)
-    top = data.get("train_density_max")
+    _, top, src = training_range(data)
     dens, _ = _density_means(data, HYB, "reward_mean")
-    sel = dens > top if top is not None else np.zeros_like(dens, bool)
     test = f"mean reward over the test densities above the training range (> {top}): "
     test += "continuous and hybrid each above options and combined"
+    if top is None:
+        return _row(claim, f"the training range's upper end is unknown ({src})", NOT_MEASURED, test)
+    sel = dens > top
     if not sel.any():
         return _row(claim, "no test density above the training range", NOT_MEASURED, test)
     score = {s: float(_density_means(data, s, "reward_mean")[1][sel].mean()) for s in need}
@@ -331,18 +456,43 @@ def option_setups_centred(data):
     return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
-def right_lane_falls(data):
-    claim = "Continuous and hybrid use the right lane less in denser traffic"
-    if not {CONT, HYB} <= set(data["training"]):
-        return _row(claim, "needs the continuous and hybrid setups", NOT_MEASURED)
-    slopes = {}
-    for s in (CONT, HYB):
+def right_lane_less(data):
+    claim = (
+        "In denser traffic continuous and hybrid use the right lane less than options and combined"
+    )
+    need = (CONT, HYB, OPT, COMB)
+    _, top, src = training_range(data)
+    test = (
+        f"mean right-lane share over the test densities above the training range (> {top}): "
+        "continuous and hybrid each below options and combined"
+    )
+    if not set(need) <= set(data["training"]):
+        return _row(claim, "needs all four setups", NOT_MEASURED, test)
+    if top is None:
+        return _row(claim, f"the training range's upper end is unknown ({src})", NOT_MEASURED, test)
+    dens, _ = _density_means(data, HYB, "right_lane_share")
+    sel = dens > top
+    if not sel.any():
+        return _row(claim, "no test density above the training range", NOT_MEASURED, test)
+    share, slope = {}, {}
+    for s in need:
         x, y = _density_means(data, s, "right_lane_share")
+        share[s] = float(np.nanmean(y[sel])) if np.isfinite(y[sel]).any() else float("nan")
         ok = np.isfinite(y)
-        slopes[s] = float(np.polyfit(x[ok], y[ok], 1)[0]) if ok.sum() >= 2 else float("nan")
-    text = "; ".join(f"{s} {1000 * v:+.1f} %-points per 10 veh/km/lane" for s, v in slopes.items())
-    test = "least-squares slope of the right-lane share against density < 0 for both"
-    return _row(claim, text, HOLDS if all(v < 0 for v in slopes.values()) else FAILS, test)
+        slope[s] = float(np.polyfit(x[ok], y[ok], 1)[0]) if ok.sum() >= 2 else float("nan")
+    text = "; ".join(f"{s} {share[s]:.3f}" for s in need) + f" at {dens[sel].tolist()}"
+    text += " (slope over all test densities, %-points per 10 veh/km/lane: "
+    text += ", ".join(f"{s} {1000 * slope[s]:+.1f}" for s in need) + ")"
+    ok = max(share[CONT], share[HYB]) < min(share[OPT], share[COMB])  # False on a NaN
+    if not ok:
+        why = [
+            f"{a} {share[a]:.3f} is not below {b} {share[b]:.3f}"
+            for a in (CONT, HYB)
+            for b in (OPT, COMB)
+            if not share[a] < share[b]
+        ]
+        text += "; why: " + "; ".join(why)
+    return _row(claim, text, HOLDS if ok else FAILS, test)
 
 
 def velocity_profiles(data):
@@ -399,11 +549,16 @@ CHECKS = (
     combined_speed_change,
     wall_clock,
     option_setups_centred,
-    right_lane_falls,
+    right_lane_less,
     velocity_profiles,
 )
 
 
 def claims(data: dict) -> list[dict]:
-    """One row per claim of the paper, in the order of the issue (none left out)."""
-    return [check(data) for check in CHECKS]
+    """One row per claim of the paper, in the order of the issue (none left out), each
+    with the paper's sentence it reads."""
+    out = []
+    for check in CHECKS:
+        row = check(data)
+        out.append({"claim": row["claim"], "paper": PAPER[check.__name__]} | row)
+    return out
