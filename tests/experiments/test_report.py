@@ -1,14 +1,19 @@
-"""Report helpers that need no sweep: the wall-clock of a sweep done in parts, and a
-report redrawn from a results.json alone."""
+"""Report helpers that need no sweep: the wall-clock of a sweep done in parts, a report
+redrawn from a results.json alone, the option activity by slot and the EMA's lag."""
 
+import html
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from optdrive.experiments import claims as C
+from optdrive.experiments import report as R
+from optdrive.experiments.choices import CHOICES
 from optdrive.experiments.claims import claims
 from optdrive.experiments.report import _nan, redraw, sweep_span
+from optdrive.options.core import LL, LR, VD, VI, E, M
 
 
 def test_a_sweep_in_parts_counts_each_invocation_not_the_time_between(tmp_path):
@@ -38,15 +43,94 @@ def test_a_report_redrawn_from_results_json_rejudges_the_claims_and_keeps_every_
     again = json.loads((tmp_path / "results.json").read_text())
     assert [c["claim"] for c in again["claims"]] == [c["claim"] for c in claims(_nan(data))]
     assert again["claims"] == out["claims"] and len(again["claims"]) == len(C.CHECKS)
-    kept = ("claims", "figures")
+    kept = ("claims", "choices", "figures")
     assert {k: v for k, v in again.items() if k not in kept} == {
         k: v for k, v in data.items() if k not in kept
     }
     md = (tmp_path / "report.md").read_text()
     assert "stale" not in md and again["claims"][0]["measured"] in md
     assert all((tmp_path / f["file"]).stat().st_size > 0 for f in again["figures"].values())
+    page = (tmp_path / "report.html").read_text()
+    for f in again["figures"].values():  # every figure drawn is in both reports
+        assert f"]({f['file']})" in md and f'src="{f["file"]}"' in page
+    for c in again["claims"]:  # the sentence each row reads, beside it
+        assert f"| {c['claim']} | {c['paper']} |" in md
+    assert [c["name"] for c in again["choices"]] == [c.name for c in CHOICES]
+    for c in again["choices"]:
+        assert f"| {c['name']} | {c['paper']} | {c['ours']} |" in md
+        assert html.escape(c["why"]) in page
 
 
 def test_redraw_needs_a_results_json(tmp_path):
     with pytest.raises(ValueError, match="no results.json"):
         redraw(tmp_path)
+
+
+def test_the_option_activity_by_slot_counts_each_slot_apart():
+    alive = np.array([1, 1, 1, 1, 0], bool)  # the last step is not counted
+    # combined: both slots chosen apart; maintain in both at step 0
+    lon, lat = np.array([M, VI, VI, E, VD]), np.array([M, LL, M, E, LR])
+    s = R.option_slots(lon, lat, alive)
+    assert s["longitudinal"] == {
+        "emergency": 0.25,
+        "maintain": 0.25,
+        "vel_down": 0.0,
+        "vel_up": 0.5,
+    }
+    assert s["lateral"] == {
+        "emergency": 0.25,
+        "maintain": 0.5,
+        "lane_left": 0.25,
+        "lane_right": 0.0,
+    }
+    # hybrid: no longitudinal option (-1); continuous: no option at all
+    s = R.option_slots(np.full(5, -1), lat, alive)
+    assert sum(s["longitudinal"].values()) == 0.0 and s["lateral"]["lane_left"] == 0.25
+    assert R.option_slots(np.full(5, -1), np.full(5, -1), alive) == {}
+
+
+def test_an_archive_without_the_record_by_slot_shows_the_pooled_shares_apart():
+    pooled = {"emergency": 0.8, "maintain": 0.9, "vel_down": 0.1, "vel_up": 0.2}
+    pooled |= {"lane_left": 0.05, "lane_right": 0.06}
+    s = R.slot_shares({"option_activity": pooled})
+    assert s["longitudinal"] == {"vel_down": 0.1, "vel_up": 0.2}  # only that slot holds them
+    assert s["lateral"] == {"lane_left": 0.05, "lane_right": 0.06}
+    assert s[R.POOLED_SLOT] == {"emergency": 0.8, "maintain": 0.9}  # either slot: as recorded
+    assert R.slot_shares({"option_activity": pooled, "option_activity_slots": {"x": {}}}) == {
+        "x": {}
+    }
+    assert R.slot_shares({"option_activity": {}}) == {}
+
+
+def _folder_with_traces(tmp_path, lon, lat, alive):
+    (tmp_path / "units").mkdir()
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "units" / "test-combined.json").write_text(
+        json.dumps({"traces": "tests/combined.npz"})
+    )
+    np.savez(
+        tmp_path / "tests" / "combined.npz",
+        **{"density/lon": lon, "density/lat": lat, "density/alive": alive},
+    )
+
+
+def test_a_redraw_counts_the_record_by_slot_from_the_traces_that_gave_its_numbers(tmp_path):
+    lon, lat = np.array([[M, VI, VI, E]]), np.array([[M, LL, M, E]])
+    alive = np.ones((1, 4), bool)
+    _folder_with_traces(tmp_path, lon, lat, alive)
+    pooled = R.M.option_activity(type("T", (), {"lon": lon, "lat": lat, "alive": alive}))
+    data = {
+        "tests": {"combined": {"option_activity": dict(pooled)}, "idm": {"option_activity": {}}}
+    }
+    assert R.add_option_slots(tmp_path, data) == ["combined"]
+    assert data["tests"]["combined"]["option_activity_slots"] == R.option_slots(lon, lat, alive)
+    assert "option_activity_slots" not in data["tests"]["idm"]
+    other = {"tests": {"combined": {"option_activity": dict(pooled, maintain=0.1)}}}
+    assert R.add_option_slots(tmp_path, other) == []  # not the traces these numbers came from
+    assert "option_activity_slots" not in other["tests"]["combined"]
+
+
+def test_the_ema_figure_states_its_lag():
+    t = {"env_steps": [0, 50_000, 100_000, 150_000]}
+    assert R.ema_lag(t) == pytest.approx((9.0, 450_000.0))
+    assert "= 9 evaluations (4.5e5 environment steps here)" in R.ema_title({"hybrid": t})

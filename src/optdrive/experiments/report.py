@@ -8,13 +8,15 @@ import html
 import json
 import platform
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from optdrive.experiments.claims import claims
+from optdrive.experiments.choices import choices
+from optdrive.experiments.claims import OPTION_SETUPS, claims, training_range
 from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.units import load_traces, run_dir
-from optdrive.options.core import OPTION_NAMES
+from optdrive.options.core import LATERAL, LONGITUDINAL, OPTION_NAMES
 from optdrive.rollout import metrics as M
 from optdrive.train.logs import read_csv
 
@@ -27,6 +29,11 @@ DENSITY_METRICS = {
     "lane_change_time": "lane-change time (s)",
     "collisions": "collisions per episode",
 }
+OPTION_LANE_CHANGES = "lane_change_time_options"
+"""The density figures' extra panel: the option setups' lane-change times on a scale of
+their own (the continuous policy's 0..368 s band flattens them in the shared panel)."""
+EMA_ALPHA = 0.1
+"""The paper's smoothing of its training figure (a second figure here; the main one is raw)."""
 
 
 def _finite(x):
@@ -88,6 +95,44 @@ def _curve_band(t: dict, x_key: str, alpha: float = 0.1) -> dict:
 
 
 # -- tests ---------------------------------------------------------------------------------
+SLOTS = {"longitudinal": LONGITUDINAL, "lateral": LATERAL}
+POOLED_SLOT = "either slot (not recorded by slot)"
+
+
+def option_slots(lon, lat, alive) -> dict:
+    """Share of counted steps each option holds the longitudinal and the lateral slot:
+    {'longitudinal': {option: share}, 'lateral': {...}}; {} without options (like
+    rollout.metrics.option_activity, which counts an option active in either slot)."""
+    w = np.asarray(alive, bool)
+    lon, lat = np.asarray(lon), np.asarray(lat)
+    if not ((lon >= 0) | (lat >= 0))[w].any():
+        return {}
+    n = max(int(w.sum()), 1)
+    ids = {"longitudinal": lon, "lateral": lat}
+    return {
+        slot: {OPTION_NAMES[o]: float(((ids[slot] == o) & w).sum() / n) for o in opts}
+        for slot, opts in SLOTS.items()
+    }
+
+
+def slot_shares(test: dict) -> dict:
+    """A policy's option activity by slot for the figure: the per-slot record where the
+    test has one; from an older results.json's pooled shares (active in either slot) the
+    options only one slot can hold go to that slot, and those both slots can hold
+    (emergency, maintain) to a panel of their own, as recorded."""
+    if test.get("option_activity_slots"):
+        return test["option_activity_slots"]
+    pooled = test.get("option_activity") or {}
+    if not pooled:
+        return {}
+    both = set(LONGITUDINAL) & set(LATERAL)
+    out = {
+        slot: {OPTION_NAMES[o]: pooled[OPTION_NAMES[o]] for o in opts if o not in both}
+        for slot, opts in SLOTS.items()
+    }
+    return out | {POOLED_SLOT: {OPTION_NAMES[o]: pooled[OPTION_NAMES[o]] for o in sorted(both)}}
+
+
 def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     import jax
 
@@ -128,6 +173,7 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
             "time_uncut": M.summary([t for t, c in zip(times, cut, strict=True) if not c]),
         },
         "option_activity": M.option_activity(dens),
+        "option_activity_slots": option_slots(dens.lon, dens.lat, dens.alive),
         "speed_change_share": M.speed_change_during_lane_change(dens),
         "test_collisions": int(np.asarray(dens.collision).sum() + np.asarray(over.collision).sum()),
         "overtaking": {
@@ -166,6 +212,7 @@ def collect(out: Path, sw: Sweep, results: dict) -> dict:
         r = results[Unit("test", name).name]
         tests[name] = test_data(out, sw, name, r) | {"gif": r["gif"]}
     data = {"budget": sw.budget, "sweep": sw.to_dict(), "training": training, "tests": tests}
+    data["train_density_min"] = float(sw.train.env.density_min)
     data["train_density_max"] = float(sw.train.env.density_max)
     data["shipped"] = {}
     for s in sw.shipped:
@@ -179,6 +226,34 @@ def shipped_label(setup: str) -> str:
     return f"{setup} (shipped)"
 
 
+def ema_lag(t: dict, alpha: float = EMA_ALPHA) -> tuple[float, float]:
+    """(evaluations, environment steps) by which an EMA(alpha) over the evaluations trails
+    the raw curve: its mean delay (1 - alpha) / alpha evaluations, times the median
+    evaluation interval."""
+    steps = np.diff(np.asarray(t["env_steps"], np.float64))
+    n = (1 - alpha) / alpha
+    return n, n * float(np.median(steps)) if steps.size else float("nan")
+
+
+def ema_title(tr: dict, sep: str = " ") -> str:
+    """What the EMA figure shows and how far it lags; sep: between its two halves."""
+    n, steps = ema_lag(next(iter(tr.values())))
+    at = f"{steps:.2g}".replace("e+0", "e").replace("e+", "e")
+    return (
+        f"EMA({EMA_ALPHA:g}) over the evaluations, as the paper plots them:{sep}it trails the "
+        f"raw means by (1 - {EMA_ALPHA:g}) / {EMA_ALPHA:g} = {n:.0f} evaluations ({at} "
+        "environment steps here)"
+    )
+
+
+def _density_panels(policies) -> dict:
+    """The density figures' panels: every metric for every policy, and the option setups'
+    lane-change times on their own scale."""
+    opts = [p for p in policies if p.split(" ")[0] in OPTION_SETUPS]
+    extra = {OPTION_LANE_CHANGES: ("lane_change_time", "lane-change time (s), option setups", opts)}
+    return DENSITY_METRICS | (extra if opts else {})
+
+
 def figures(out: Path, data: dict) -> dict:
     """Draw every figure into out/figures; returns {figure: (file, drawn data)}."""
     from optdrive.viz import plots
@@ -186,19 +261,12 @@ def figures(out: Path, data: dict) -> dict:
     fig = out / "figures"
     tr, te = data["training"], data["tests"]
     made = {}
+    lo, hi, _ = training_range(data)
+    span = (lo, hi) if lo is not None and hi is not None else None
 
     def add(name, drawn):
         made[name] = {"file": f"figures/{name}.png", "data": drawn}
 
-    add(
-        "training_steps",
-        plots.training_curves(
-            {s: _curve_band(t, "env_steps") for s, t in tr.items()},
-            fig / "training_steps.png",
-            "env_steps",
-            "environment steps per seed",
-        ),
-    )
     add(
         "training_raw",
         plots.training_curves(
@@ -210,12 +278,24 @@ def figures(out: Path, data: dict) -> dict:
         ),
     )
     add(
+        "training_steps",
+        plots.training_curves(
+            {s: _curve_band(t, "env_steps", EMA_ALPHA) for s, t in tr.items()},
+            fig / "training_steps.png",
+            "env_steps",
+            "environment steps per seed",
+            f"evaluation reward per step (EMA {EMA_ALPHA:g})",
+            title=ema_title(tr, sep="\n"),
+        ),
+    )
+    add(
         "training_wall",
         plots.training_curves(
-            {s: _curve_band(t, "train_wall_s_at") for s, t in tr.items()},
+            {s: _curve_band(t, "train_wall_s_at", alpha=1.0) for s, t in tr.items()},
             fig / "training_wall.png",
             "train_wall_s_at",
             "training wall-clock (s)",
+            "evaluation reward per step (raw means over E episodes)",
         ),
     )
     add(
@@ -225,19 +305,17 @@ def figures(out: Path, data: dict) -> dict:
     add(
         "density",
         plots.against_density(
-            {p: t["density"] for p, t in te.items()}, DENSITY_METRICS, fig / "density.png"
+            {p: t["density"] for p, t in te.items()},
+            _density_panels(te),
+            fig / "density.png",
+            span,
         ),
     )
-    act = {p: t["option_activity"] for p, t in te.items() if t["option_activity"]}
+    act = {p: slot_shares(t) for p, t in te.items() if t.get("option_activity")}
     if act:
         add(
             "option_activity",
-            plots.bars(
-                act,
-                fig / "option_activity.png",
-                "share of steps active",
-                groups={o: o for o in OPTION_NAMES},
-            ),
+            plots.slot_bars(act, fig / "option_activity.png", "share of steps active"),
         )
     if data["shipped"]:  # the shipped policies beside this run's IDM/MOBIL ego
         sh = {shipped_label(s): t for s, t in data["shipped"].items()} | {IDM: te[IDM]}
@@ -251,8 +329,9 @@ def figures(out: Path, data: dict) -> dict:
             "shipped_density",
             plots.against_density(
                 {p: t["density"] for p, t in sh.items()},
-                DENSITY_METRICS,
+                _density_panels(sh),
                 fig / "shipped_density.png",
+                span,
             ),
         )
     add(
@@ -403,11 +482,58 @@ def _phase_rows(units: dict) -> list:
     return rows
 
 
+CLAIMS_NOTE = (
+    "Each row quotes the paper's sentence it reads (LaTeX as in the paper's source; "
+    "[...] joins sentences) and says how the sentence is turned into a verdict; each "
+    "threshold is a reading of the sentence's words, not of where a measurement falls "
+    "(optdrive.experiments.claims says how each was set). The verdicts judge the selected "
+    "policy of each setup (the paper's procedure) and, for the training rows, the seeds' "
+    "scores; no row shows an interval over the seeds yet."
+)
+CHOICES_NOTE = (
+    "What the paper leaves open and what this reproduction chose: the paper's text on it "
+    "(or silent), our value in this run, why, and whether it was decided before a run "
+    "revealed its effect or after one, naming the run (docs/results/README.md and git hold "
+    "the history). Two were chosen after earlier runs, to make the option policies "
+    "overtake: the traffic mix and the keep-right penalty."
+)
+
+
+def _activity_caption(data: dict) -> str:
+    tests = [t for t in data["tests"].values() if t.get("option_activity")]
+    text = (
+        "option activity of the selected policies by slot, longitudinal and lateral: the "
+        "share of test steps each option holds that slot (single options: one option "
+        "drives both directions, so a lane change counts in the lateral panel only; "
+        "hybrid: its speed is continuous, no longitudinal option)"
+    )
+    if any(not t.get("option_activity_slots") for t in tests):
+        text += (
+            f"; this results.json predates the record by slot, so emergency and maintain, "
+            f"which both slots hold, are shown as recorded, active in {POOLED_SLOT.split(' (')[0]}"
+        )
+    return text
+
+
 def blocks(data: dict) -> list:
     """The report as blocks: ('h', level, text), ('p', text), ('table', head, rows) or
     ('img', file, alt); markdown and HTML are rendered from the same blocks."""
     tr, te = data["training"], data["tests"]
-    claim_rows = [[c["claim"], c["measured"], c["verdict"], c["test"]] for c in data["claims"]]
+    claim_rows = [
+        [c["claim"], c.get("paper", "-"), c["measured"], c["verdict"], c["test"]]
+        for c in data["claims"]
+    ]
+    choice_rows = [
+        [c["name"], c["paper"], c["ours"], c["why"], c["decided"], c["run"]]
+        for c in data.get("choices", [])
+    ]
+    lo, hi, src = training_range(data)
+    span = (
+        f"the shaded span marks the training densities ({lo:g} to {hi:g})"
+        if lo is not None and hi is not None
+        else f"the training densities are not marked: {src}"
+    )
+    lag = ema_title(tr)
 
     def caption(p):
         if p not in tr:
@@ -423,16 +549,35 @@ def blocks(data: dict) -> list:
         ("h", 1, f"optdrive reproduction ({data['budget']} budget)"),
         ("p", _intro(data)),
         ("h", 2, "Claims of the paper"),
-        ("table", ["claim", "measured", "verdict", "how it is judged"], claim_rows),
+        ("p", CLAIMS_NOTE),
+        (
+            "table",
+            ["claim", "the paper's sentence", "measured", "verdict", "how it is judged"],
+            claim_rows,
+        ),
+        ("h", 2, "Choices the paper leaves open"),
+        ("p", CHOICES_NOTE),
+        ("table", ["choice", "the paper", "ours", "why", "decided", "run"], choice_rows),
         ("h", 2, "Training"),
         ("table", TRAINING_HEAD, _training_rows(tr)),
-        ("img", "figures/training_steps.png", "evaluation reward against environment steps"),
         (
             "img",
             "figures/training_raw.png",
-            "the same without smoothing: mean over seeds, band from the lowest to the highest seed",
+            "evaluation reward against environment steps: the raw mean over each seed's "
+            "evaluation episodes; line: mean over seeds, band: lowest to highest seed (the "
+            "curves the convergence claim reads)",
         ),
-        ("img", "figures/training_wall.png", "evaluation reward against wall-clock"),
+        (
+            "img",
+            "figures/training_steps.png",
+            f"the same, smoothed as in the paper's figure: {lag}, so it still rises where "
+            "the raw means have settled",
+        ),
+        (
+            "img",
+            "figures/training_wall.png",
+            "evaluation reward against wall-clock (raw means; band: lowest to highest seed)",
+        ),
         ("img", "figures/training_time.png", "training time per setup"),
         ("h", 2, "Overtaking benchmark"),
         ("img", "figures/overtaking.png", "lateral position and speed while overtaking"),
@@ -442,12 +587,13 @@ def blocks(data: dict) -> list:
             "img",
             "figures/density.png",
             "test metrics against density: lines are the means over the test episodes, "
-            "bands span the lowest to the highest episode",
+            f"bands span the lowest to the highest episode; {span}; the last panel shows "
+            "the option setups' lane-change times on a scale of their own",
         ),
         ("table", TEST_HEAD, _test_rows(te)),
     ]
     if "option_activity" in data["figures"]:
-        b.append(("img", "figures/option_activity.png", "option activity of the selected policies"))
+        b.append(("img", "figures/option_activity.png", _activity_caption(data)))
     if data["shipped"]:
         dens = data["sweep"]["test_densities"]
         b += [
@@ -475,7 +621,7 @@ def blocks(data: dict) -> list:
                 "img",
                 "figures/shipped_density.png",
                 "the shipped policies and the IDM/MOBIL ego across densities (means over the "
-                "test episodes, bands from the lowest to the highest episode)",
+                f"test episodes, bands from the lowest to the highest episode); {span}",
             ),
             *(
                 (
@@ -589,14 +735,50 @@ def _nan(x):
 
 
 def redraw(out: Path) -> dict:
-    """Redraw the claims, the figures, report.md and report.html of a finished sweep from
-    its results.json alone, e.g. an archive without the test traces, after a change to the
-    claims or the report. Nothing is measured again: every other number of results.json
-    is kept as it is (the machine and wall-clock of the run that measured them)."""
+    """Redraw the claims, the choices, the figures, report.md and report.html of a
+    finished sweep from its results.json alone, e.g. an archive without the test traces,
+    after a change to the claims or the report. Nothing is measured again: every other
+    number of results.json is kept as it is (the machine and wall-clock of the run that
+    measured them). One addition: a test written before the option activity was recorded
+    by slot gets it counted from its stored traces, where the folder still has them and
+    they give the recorded pooled activity (`add_option_slots`)."""
     path = Path(out) / "results.json"
     if not path.exists():
         raise ValueError(f"{out}: no results.json to redraw the report from")
-    return _render(Path(out), _nan(json.loads(path.read_text())))
+    data = _nan(json.loads(path.read_text()))
+    add_option_slots(Path(out), data)
+    return _render(Path(out), data)
+
+
+def add_option_slots(out: Path, data: dict) -> list[str]:
+    """Fill in `option_activity_slots` of the tests (and the shipped policies' tests) that
+    have option activity but no record by slot, counted from the test unit's traces
+    (units/<unit>.json names them) where they are still in `out` and their pooled
+    activity is the one results.json recorded; returns the policies filled in."""
+    entries = [(f"test-{p}", p, t) for p, t in data.get("tests", {}).items()]
+    shipped = data.get("shipped", {})
+    entries += [(f"test-shipped-{s}", shipped_label(s), t) for s, t in shipped.items()]
+    done = []
+    for unit, label, t in entries:
+        if not t.get("option_activity") or t.get("option_activity_slots"):
+            continue
+        meta = out / "units" / f"{unit}.json"
+        traces = out / json.loads(meta.read_text())["traces"] if meta.exists() else None
+        if traces is None or not traces.exists():
+            continue
+        with np.load(traces) as z:
+            tr = SimpleNamespace(**{k: z[f"density/{k}"] for k in ("lon", "lat", "alive")})
+        pooled = M.option_activity(tr)
+        if pooled.keys() != t["option_activity"].keys() or not np.allclose(
+            [pooled[k] for k in pooled],
+            [t["option_activity"][k] for k in pooled],
+            rtol=0,
+            atol=1e-12,
+        ):
+            continue  # not the traces these numbers came from
+        t["option_activity_slots"] = option_slots(tr.lon, tr.lat, tr.alive)
+        done.append(label)
+    return done
 
 
 def _render(out: Path, data: dict) -> dict:
@@ -604,6 +786,7 @@ def _render(out: Path, data: dict) -> dict:
     from optdrive.train.checkpoint import atomic_write_text
 
     data["claims"] = claims(data)  # this run's policies only: shipped ones are apart
+    data["choices"] = choices(data)
     data["figures"] = figures(out, data)
     data = _finite(data)
     bl = blocks(data)

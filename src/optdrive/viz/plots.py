@@ -62,16 +62,20 @@ def training_curves(
     path,
     x_key: str,
     xlabel: str,
-    ylabel: str = "evaluation reward per step (EMA 0.1)",
+    ylabel: str = "evaluation reward per step",
+    title: str | None = None,
 ) -> dict:
     """curves: {setup: {x_key: [K], 'mean': [K], 'min': [K], 'max': [K]}}: the mean over
-    seeds and the band of the seeds' min to max."""
+    seeds and the band of the seeds' min to max; title: above the axes (e.g. what a
+    smoothing does to the curves)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for setup, c in curves.items():
         _band(ax, c[x_key], c, setup)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend()
     drawn = {"reward": _lines(ax)}
@@ -97,22 +101,35 @@ def overtaking(traces: dict, path) -> dict:
     return drawn
 
 
-def against_density(data: dict, metrics: dict, path) -> dict:
+TRAIN_RANGE_LABEL = "training densities"
+TRAIN_RANGE_COLOR = "#f3ebbd"  # pale yellow: apart from every policy's colour and band
+
+
+def against_density(data: dict, metrics: dict, path, train_range=None) -> dict:
     """data: {policy: {'densities': [D], metric: {'mean','min','max': [D]}}};
-    metrics: {metric: axis label}. One panel per metric, mean with its min-max band."""
+    metrics: {panel: axis label} (the panel draws the metric of that name for every
+    policy) or {panel: (metric, axis label, policies)} (that metric for those policies
+    only, e.g. a scale of their own). One panel each, mean with its min-max band;
+    train_range (lo, hi): the training densities, shaded on every panel."""
     plt = _plt()
     n = len(metrics)
     cols = 2
     rows = (n + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(10, 3 * rows), squeeze=False)
     drawn = {}
-    for ax, (metric, label) in zip(axes.ravel(), metrics.items(), strict=False):
+    for ax, (panel, spec) in zip(axes.ravel(), metrics.items(), strict=False):
+        metric, label, only = (panel, spec, None) if isinstance(spec, str) else spec
+        if train_range is not None:
+            ax.axvspan(
+                *train_range, color=TRAIN_RANGE_COLOR, lw=0, zorder=0, label=TRAIN_RANGE_LABEL
+            )
         for policy, d in data.items():
-            _band(ax, d["densities"], d[metric], policy)
+            if only is None or policy in only:
+                _band(ax, d["densities"], d[metric], policy)
         ax.set_xlabel("traffic density (vehicles / km / lane)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        drawn[metric] = _lines(ax)
+        drawn[panel] = _lines(ax)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -150,5 +167,33 @@ def bars(values: dict, path, ylabel: str, groups: dict | None = None) -> dict:
         ax.legend(fontsize=8)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, axis="y")
+    _save(fig, path)
+    return drawn
+
+
+def slot_bars(values: dict, path, ylabel: str) -> dict:
+    """values: {policy: {panel: {category: number}}}: one panel per panel name (e.g. an
+    option slot), grouped bars per category and policy; a policy without a panel is left
+    out of it. Returns {panel: {policy: {category: number}}}."""
+    plt = _plt()
+    panels = list(dict.fromkeys(p for v in values.values() for p in v))
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(4.2 * len(panels), 3.5), squeeze=False, sharey=True
+    )
+    drawn = {}
+    for ax, panel in zip(axes[0], panels, strict=True):
+        cats = list(dict.fromkeys(c for v in values.values() for c in v.get(panel, {})))
+        have = {p: v[panel] for p, v in values.items() if panel in v}
+        width = 0.8 / max(len(have), 1)
+        drawn[panel] = {}
+        for i, (policy, shares) in enumerate(have.items()):
+            h = [float(shares.get(c, 0.0)) for c in cats]
+            ax.bar(np.arange(len(cats)) + i * width, h, width, label=policy, color=color(policy))
+            drawn[panel][policy] = dict(zip(cats, h, strict=True))
+        ax.set_xticks(np.arange(len(cats)) + 0.4 - width / 2, cats, fontsize=8)
+        ax.set_title(panel, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].set_ylabel(ylabel)
+    axes[0, 0].legend(fontsize=8)
     _save(fig, path)
     return drawn
