@@ -5,8 +5,9 @@ sentences) or starts with "silent" where it gives nothing; `ours` is the paper b
 value in words, with "{v}" where the report puts the run's own value (read from
 results.json's sweep by `value`, so a run at other settings shows its own); `decided` is
 "before" or "after" a run revealed the choice's effect, and `run` names that run (or
-the commit that set it before any run). The history is in docs/results/README.md and
-git (`git log -S<field> -- src`). The report shows the table (`choices(data)`).
+the commit that set it before any run; the result folders named that have left
+docs/results are in git at 02a35a6). The history is in docs/results/README.md and git
+(`git log -S<field> -- src`). The report shows the table (`choices(data)`).
 """
 
 from __future__ import annotations
@@ -95,7 +96,8 @@ CHOICES = (
         "protocol trains below the densities it tests.",
         decided=BEFORE,
         run="set with the training code (f9df99e, 2026-12-13) before any run; "
-        "density_range/ (2026-12-23, after paper_rule0/) measured 3 to 12 later",
+        "density_range/ (2026-12-23, after paper_rule0/; both in git at 02a35a6) measured "
+        "3 to 12 later",
         value=_densities,
     ),
     Choice(
@@ -125,7 +127,8 @@ CHOICES = (
         decided=AFTER,
         run="diagnosis/ and diagnosis_traffic/ (runs/exp17: options, 3 seeds x 200 "
         "episodes, mixed against varied) and runs/exp17c (3 seeds x 1e6 steps after the "
-        "lane-change fix); the default since 840882b (2026-12-18)",
+        "lane-change fix); the default since 840882b (2026-12-18); the folders are in git "
+        "at 02a35a6",
         value=_traffic,
     ),
     Choice(
@@ -144,7 +147,7 @@ CHOICES = (
         decided=AFTER,
         run="paper_rule0/ (the full protocol under 0), diagnosis_blocked/ and "
         "keep_right_rule/ (runs/kr0, runs/kr1: options, 3 seeds x 100 episodes, side by "
-        "side); the default since 52fecbb (2026-12-22)",
+        "side); the default since 52fecbb (2026-12-22); the folders are in git at 02a35a6",
         value=lambda sw: f"{_train(sw, 'env', 'keep_right_rule'):g}",
     ),
     Choice(
