@@ -1,5 +1,5 @@
-"""Command line: `optdrive reproduce | report | train | evaluate | render | bench ...` (sim,
-safety, train, checkpoint).
+"""Command line: `optdrive reproduce | report | test-seeds | train | evaluate | render | bench
+...` (sim, safety, train, checkpoint).
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -281,6 +281,30 @@ def report(cmd: Report) -> dict:
     return data
 
 
+@dataclass
+class Seeds:
+    """Test every seed's policy of each setup of a finished or archived reproduction on the
+    selected policies' test episodes; writes OUT/seeds/<setup>.json (resumable per setup),
+    from which `optdrive report OUT` adds intervals over the seeds to every claim."""
+
+    out: tyro.conf.Positional[Path]
+    """The reproduction's folder (holding sweep.json and train/)."""
+    workers: int = 0
+    """Worker processes, one policy each (0: one per core)."""
+    which: Literal["selected", "final"] = "selected"
+    """selected: each seed's own pick by the selection rule (its best evaluation after 2/3
+    of training), or where the folder lacks it the best of its evaluations after 2/3 whose
+    parameters it keeps (recorded per seed); final: every seed's final parameters."""
+    compile_cache: str = "none"
+    """Folder of JAX's persistent compilation cache for the workers ('none': none)."""
+
+
+def seeds(cmd: Seeds) -> dict:
+    from optdrive.experiments import seeds
+
+    return seeds.main(cmd.out, cmd.workers, cmd.which, cmd.compile_cache)
+
+
 class _Echo:
     """print() to one stream, which the progress view draws on too."""
 
@@ -350,11 +374,15 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
         out = _out_arg(rest) or Train().out
         again = shlex.join(["optdrive", "train", "--out", str(out), "--resume"])
         return f"optdrive train: interrupted; the last checkpoint is kept; resume with: {again}"
+    if cmd == "test-seeds":
+        again = shlex.join(["optdrive", "test-seeds", *rest])
+        return f"optdrive test-seeds: interrupted; the setups done are kept; resume with: {again}"
     return f"optdrive {cmd}: interrupted"
 
 
 COMMANDS = (
-    "reproduce", "report", "train", "evaluate", "render", "bench", "archive", "export-pretrained",
+    "reproduce", "report", "test-seeds", "train", "evaluate", "render", "bench", "archive",
+    "export-pretrained",
 )  # fmt: skip
 
 
@@ -391,6 +419,8 @@ def _run(cmd: str, rest: list[str]) -> None:
         )
     elif cmd == "report":
         report(tyro.cli(Report, args=rest, prog="optdrive report"))
+    elif cmd == "test-seeds":
+        seeds(tyro.cli(Seeds, args=rest, prog="optdrive test-seeds"))
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
     elif cmd == "export-pretrained":

@@ -490,6 +490,18 @@ CLAIMS_NOTE = (
     "policy of each setup (the paper's procedure) and, for the training rows, the seeds' "
     "scores; no row shows an interval over the seeds yet."
 )
+SEEDS_NOTE = (
+    "Every seed of each setup was also driven on the same test episodes (`optdrive "
+    "test-seeds`, seeds/ in this folder; the section 'Every seed' says which parameters "
+    "each seed used and why). So each row has two verdicts: the paper's procedure (the "
+    "selected policy per setup; the training rows read the point values over the seeds), "
+    "and over all seeds, with a 95 % interval: holds where the interval supports the "
+    "claim, does not hold where it contradicts it, inconclusive at this budget where it "
+    "straddles it. Each row's method (bootstrap over seeds, unpaired between setups, paired "
+    "against IDM/MOBIL) is in its last cell (optdrive.experiments.claims)."
+)
+CLAIMS_NOTE_SEEDS = CLAIMS_NOTE.replace("; no row shows an interval over the seeds yet.", ".")
+CLAIMS_NOTE_SEEDS += " " + SEEDS_NOTE
 CHOICES_NOTE = (
     "What the paper leaves open and what this reproduction chose: the paper's text on it "
     "(or silent), our value in this run, why, and whether it was decided before a run "
@@ -515,6 +527,86 @@ def _activity_caption(data: dict) -> str:
     return text
 
 
+def _claim_row(c: dict) -> list:
+    """A claims-table row with the verdict over all seeds beside the paper procedure's."""
+    u = c.get("uncertainty", {})
+    n = u.get("n_seeds")
+    seeds = ""
+    if isinstance(n, dict) and n:
+        counts = sorted(set(n.values()))
+        seeds = f" ({'/'.join(str(k) for k in counts)} seeds per setup)"
+    how = c["test"]
+    if u.get("method") and u["method"] != "none":
+        how += f". Over all seeds: {u['method']}"
+    return [
+        c["claim"],
+        c.get("paper", "-"),
+        c["measured"],
+        c.get("verdict_paper", c["verdict"]),
+        u.get("text", "-") + seeds,
+        c["verdict"],
+        how,
+    ]
+
+
+def _seed_blocks(seeds: dict) -> list:
+    """The section on every seed's tests: which parameters each seed used, and why."""
+    rows, checks = [], []
+    for setup, x in seeds.items():
+        if setup == IDM:
+            continue
+        for s in x["seeds"]:
+            pick, tested = s["pick"], s["tested"]
+            rows.append(
+                [
+                    setup,
+                    f"{s['seed']}{' (selected)' if s['selected'] else ''}",
+                    f"{pick['episode']} ({_fmt(pick['reward_mean'])})",
+                    f"{tested['episode']} ({tested['file']})",
+                    "its own pick" if s["own"] and not s["why"] else s["why"],
+                    _fmt(float(np.nanmean(s["density"]["reward_mean"]))),
+                ]
+            )
+        checks.append(_check_text(setup, x.get("check", {})))
+    if IDM in seeds:
+        checks.append(_check_text(IDM, seeds[IDM].get("check", {})))
+    substituted = sum(not s["own"] for x in seeds.values() for s in x.get("seeds", []))
+    text = (
+        "Every seed of each setup on the test episodes of the selected policies (the same "
+        "keys, densities, episodes and steps; seeds/<setup>.json). The parameters per seed: "
+        "the selection rule applied to that seed alone (its best evaluation after 2/3 of "
+        "training); where the folder does not keep them (an archive from before each seed's "
+        "pick was kept), the best of its evaluations after 2/3 of training among those it "
+        f"keeps, as the last column but one says ({substituted} seeds). "
+    )
+    text += "Checks against the test units: " + "; ".join(checks) + "."
+    return [
+        ("h", 2, "Every seed"),
+        ("p", text),
+        (
+            "table",
+            [
+                "setup",
+                "seed",
+                "own pick: episode (evaluation reward)",
+                "tested: episode (file)",
+                "why another",
+                "mean test reward over the densities",
+            ],
+            rows,
+        ),
+    ]
+
+
+def _check_text(name: str, check: dict) -> str:
+    diff = check.get("max_abs_diff")
+    if diff is None or (isinstance(diff, float) and not np.isfinite(diff)):
+        return f"{name}: not checked ({check.get('why', 'no test unit')})"
+    who = f"seed {check['seed']}" if "seed" in check else "IDM/MOBIL"
+    same = "the same as" if diff == 0 else f"differs by up to {diff:.2g} from"
+    return f"{name} ({who}): mean reward per density {same} its test unit's"
+
+
 def blocks(data: dict) -> list:
     """The report as blocks: ('h', level, text), ('p', text), ('table', head, rows) or
     ('img', file, alt); markdown and HTML are rendered from the same blocks."""
@@ -523,6 +615,19 @@ def blocks(data: dict) -> list:
         [c["claim"], c.get("paper", "-"), c["measured"], c["verdict"], c["test"]]
         for c in data["claims"]
     ]
+    claim_head = ["claim", "the paper's sentence", "measured", "verdict", "how it is judged"]
+    with_seeds = any("uncertainty" in c for c in data["claims"])
+    if with_seeds:
+        claim_rows = [_claim_row(c) for c in data["claims"]]
+        claim_head = [
+            "claim",
+            "the paper's sentence",
+            "measured (the paper's procedure)",
+            "verdict (the paper's procedure)",
+            "over all seeds: mean [95 % interval]",
+            "verdict over all seeds",
+            "how it is judged",
+        ]
     choice_rows = [
         [c["name"], c["paper"], c["ours"], c["why"], c["decided"], c["run"]]
         for c in data.get("choices", [])
@@ -549,12 +654,8 @@ def blocks(data: dict) -> list:
         ("h", 1, f"optdrive reproduction ({data['budget']} budget)"),
         ("p", _intro(data)),
         ("h", 2, "Claims of the paper"),
-        ("p", CLAIMS_NOTE),
-        (
-            "table",
-            ["claim", "the paper's sentence", "measured", "verdict", "how it is judged"],
-            claim_rows,
-        ),
+        ("p", CLAIMS_NOTE_SEEDS if with_seeds else CLAIMS_NOTE),
+        ("table", claim_head, claim_rows),
         ("h", 2, "Choices the paper leaves open"),
         ("p", CHOICES_NOTE),
         ("table", ["choice", "the paper", "ours", "why", "decided", "run"], choice_rows),
@@ -633,6 +734,8 @@ def blocks(data: dict) -> list:
                 for s, x in data["shipped"].items()
             ),
         ]
+    if data.get("seeds"):
+        b += _seed_blocks(data["seeds"])
     b += [
         ("h", 2, "Wall-clock by unit and phase"),
         ("p", PHASES_NOTE),
@@ -714,6 +817,7 @@ def write_report(
     out: Path, sw: Sweep, results: dict, invocation_wall_s: float, executor: str
 ) -> dict:
     data = collect(out, sw, results)
+    add_seeds(out, data)
     data |= {"machine": machine(), "executor": executor, "invocation_wall_s": invocation_wall_s}
     data["sweep_wall_s"] = sweep_span(out)
     data["units"] = {
@@ -741,13 +845,32 @@ def redraw(out: Path) -> dict:
     number of results.json is kept as it is (the machine and wall-clock of the run that
     measured them). One addition: a test written before the option activity was recorded
     by slot gets it counted from its stored traces, where the folder still has them and
-    they give the recorded pooled activity (`add_option_slots`)."""
+    they give the recorded pooled activity (`add_option_slots`). Another: where the
+    folder has every seed's tests (seeds/, `optdrive test-seeds`), results.json gets their
+    per-seed values ("seeds") and each claim its interval and its verdict over all seeds
+    (`add_seeds`; experiments.claims)."""
     path = Path(out) / "results.json"
     if not path.exists():
         raise ValueError(f"{out}: no results.json to redraw the report from")
     data = _nan(json.loads(path.read_text()))
     add_option_slots(Path(out), data)
+    add_seeds(Path(out), data)
     return _render(Path(out), data)
+
+
+def add_seeds(out: Path, data: dict) -> bool:
+    """data["seeds"]: every seed's tests (`optdrive test-seeds`) summarised from
+    out/seeds/*.json where the folder has them (the claims then add their intervals);
+    without the files, a results.json that already holds them keeps them. Returns
+    whether data has them."""
+    from optdrive.experiments import seeds
+
+    raw = seeds.load(out)
+    if raw:
+        got = seeds.summarise(raw, data)
+        if got:
+            data["seeds"] = got
+    return bool(data.get("seeds"))
 
 
 def add_option_slots(out: Path, data: dict) -> list[str]:
