@@ -317,8 +317,10 @@ def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
     local_sweep, tmp_path
 ):
     """archive_sweep drops the checkpoints and every evaluation's params but the selected
-    one; a sweep resumed from the archive runs no unit and reports the same numbers."""
+    one and each seed's own pick; a sweep resumed from the archive runs no unit and
+    reports the same numbers."""
     from optdrive.experiments.archive import archive_sweep
+    from optdrive.experiments.seeds import own_picks
 
     src, data = local_sweep
     arc = tmp_path / "archive"
@@ -328,8 +330,10 @@ def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
     assert list(arc.rglob("replay")) == []
     assert (src / "train" / "options-g0" / "checkpoint.npz").exists()  # the source is kept
     sel = data["training"]["options"]["selected"]["episode"]
+    picks = {p["episode"] for p in own_picks(src, tiny(), "options").values()}
+    assert sel in picks
     params = sorted(p.name for p in (arc / "train" / "options-g0" / "params").iterdir())
-    assert params == [f"ep{sel:04d}.npz"]
+    assert params == [f"ep{e:04d}.npz" for e in sorted(picks)]
     with pytest.raises(ValueError, match="already exists"):
         archive_sweep(src, arc)
 

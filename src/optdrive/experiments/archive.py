@@ -5,9 +5,11 @@
 A paper-budget training unit checkpoints ten 1e6-transition replay buffers (several GB);
 nothing after its training needs them. The archive holds what the tests and the report
 read: sweep.json, units/ (every finished unit's result and the log), tests/, gifs/, the
-report files and figures, and each finished training unit's run directory without
-checkpoint.npz, replay/ and tb/, its params/ cut to the evaluation the paper's selection picks once
-every seed group of the setup is trained (final.npz stays). Unfinished training units are
+report files and figures, seeds/ (every seed's tests, `optdrive test-seeds`), and each
+finished training unit's run directory without checkpoint.npz, replay/ and tb/, its
+params/ cut, once every seed group of the setup is trained, to the evaluation the paper's
+selection picks and each of its seeds' own picks (the selection rule applied to that seed
+alone, which `optdrive test-seeds` tests; final.npz stays). Unfinished training units are
 left out: without their checkpoint they could not resume.
 
 Copy an archive back (`cp -r ARCHIVE runs/paper`) and `optdrive reproduce` there skips its
@@ -20,6 +22,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from optdrive.experiments.seeds import SEEDS_DIR, own_picks
 from optdrive.experiments.units import (
     GIF_DIR,
     TEST_DIR,
@@ -49,7 +52,7 @@ def archive_sweep(out: Path, dest: Path) -> dict:
     for name in TOP_FILES:
         if (out / name).exists():
             shutil.copy2(out / name, tmp / name)
-    for sub in (UNIT_DIR, TEST_DIR, GIF_DIR, "figures"):
+    for sub in (UNIT_DIR, TEST_DIR, GIF_DIR, "figures", SEEDS_DIR):
         if (out / sub).is_dir():
             shutil.copytree(out / sub, tmp / sub, ignore=shutil.ignore_patterns("*.started"))
     done, left = [], []
@@ -57,9 +60,12 @@ def archive_sweep(out: Path, dest: Path) -> dict:
         (done if finished(out, u) else left).append(u)
     for s in sw.setups:
         groups = [Unit("train", s, g) for g in range(sw.seed_groups)]
-        keep = None  # every evaluation's params, until the selection is known
+        keep = None  # {group: files}: every evaluation's params, until the selection is known
         if all(g in done for g in groups):
-            keep = f"ep{select(out, sw, s)['episode']:04d}.npz"
+            chosen = f"ep{select(out, sw, s)['episode']:04d}.npz"
+            keep = {g: {chosen} for g in range(sw.seed_groups)}
+            for p in own_picks(out, sw, s).values():
+                keep[p["group"]].add(f"ep{p['episode']:04d}.npz")
         for u in groups:
             if u not in done:
                 continue
@@ -67,7 +73,7 @@ def archive_sweep(out: Path, dest: Path) -> dict:
             shutil.copytree(src, to, ignore=shutil.ignore_patterns(*LEFT_OUT))
             if keep is not None:
                 for p in (to / "params").glob("*.npz"):
-                    if p.name != keep:
+                    if p.name not in keep[u.group]:
                         p.unlink()
     tmp.rename(dest)
     return {
