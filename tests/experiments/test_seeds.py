@@ -422,3 +422,16 @@ def test_the_report_reads_a_seeds_folder_and_shows_the_interval_beside_the_value
     folder.rmdir()
     again = redraw(tmp_path)
     assert again["claims"] == got["claims"] and again["seeds"] == got["seeds"]
+
+
+def test_the_command_needs_a_trained_sweep_folder(tmp_path, capsys):
+    from optdrive import cli
+
+    with pytest.raises(SystemExit) as e:
+        cli.main(["test-seeds", str(tmp_path)])
+    assert e.value.code == 2
+    assert "no sweep here (sweep.json missing)" in capsys.readouterr().err
+    out, _ = _run_folder(tmp_path)
+    (out / "train" / "options-g0" / "final.npz").unlink()
+    with pytest.raises(ValueError, match="no final.npz"):
+        S.run_test_seeds(out)

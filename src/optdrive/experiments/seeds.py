@@ -9,10 +9,11 @@ finished (or archived) sweep folder DIR on exactly the same tests: the keys of
 for all of them, as the test units do), episodes, steps and overtaking benchmark, under
 the training traffic. All seeds of a seed group run in one compiled program (the rollout
 vmapped over the seed axis of the learner states: `GreedyPolicy` takes them as its
-params). The IDM/MOBIL ego is driven once more on the same episodes (the test unit's own
-programs), so that a claim against it can be paired episode by episode. Each policy is
-written to DIR/seeds/<setup>.json (and DIR/seeds/idm.json) atomically; a rerun skips the
-files already there, so an interrupted run resumes per setup.
+params), which every group of the setup reuses. The IDM/MOBIL ego is driven once more
+on the same episodes (the test unit's own programs), so that a claim against it can be
+paired episode by episode. Each policy is written to DIR/seeds/<setup>.json (and
+DIR/seeds/idm.json) atomically; a rerun skips the files already there, so an interrupted
+run resumes per setup.
 
 Which parameters per seed (`seed_choices`):
 - `--which selected` (default): the paper's selection rule applied to that seed alone,
@@ -217,33 +218,39 @@ def _envs(sw: Sweep, params, mode: str):
     return over, dens
 
 
-def drive_seeds(sw: Sweep, run) -> tuple:
-    """(overtaking (S, E, T), density (S, D, E, T)) Trajectories of every loaded seed of
-    `run` (a TrainedRun) on the sweep's tests: the rollout vmapped over the seed axis of
-    its parameters, one compiled program per test for all of them."""
+def seed_drivers(sw: Sweep, run):
+    """drive(params) -> (overtaking (S, E, T), density (S, D, E, T)) Trajectories of the
+    learner states `params` (leading axis S: seeds of `run`'s setup, a TrainedRun) on the
+    sweep's tests: the test unit's rollouts (units._run_tests) vmapped over the seed axis
+    of the policy's params, one compiled program per test for all the seeds; every seed
+    group of the setup (the same shapes) reuses them."""
     import jax
 
     from optdrive.experiments.units import sweep_test_keys
     from optdrive.rollout import rollouts
     from optdrive.sim.config import fixed_density
 
-    over, dens = _envs(sw, sw.train.env_params(), run.config.setup)
+    over, dens = _envs(sw, run.env_params(), run.config.setup)  # as the test unit's
     policy, n = run.policy, sw.test_episodes
     k_over, k_dens = sweep_test_keys(sw.test_seed)
 
     def overtaking(key, pp):
         return rollouts(over, policy, key, sw.overtaking_steps, n, policy_params=pp)
 
-    dparams = jax.vmap(fixed_density, (None, 0))(
-        dens.default_params, np.asarray(sw.test_densities, np.float32)
-    )
-
     def at(p, pp):
         return rollouts(dens, policy, k_dens, sw.test_steps, n, params=p, policy_params=pp)
 
-    tr_over = jax.jit(jax.vmap(overtaking, (None, 0)))(k_over, run.params)
-    tr_dens = jax.jit(jax.vmap(jax.vmap(at, (0, None)), (None, 0)))(dparams, run.params)
-    return jax.tree_util.tree_map(np.asarray, (tr_over, tr_dens))
+    dparams = jax.vmap(fixed_density, (None, 0))(
+        dens.default_params, np.asarray(sw.test_densities, np.float32)
+    )
+    run_over = jax.jit(jax.vmap(overtaking, (None, 0)))
+    run_dens = jax.jit(jax.vmap(jax.vmap(at, (0, None)), (None, 0)))
+
+    def drive(params):
+        got = run_over(k_over, params), run_dens(dparams, params)
+        return jax.tree_util.tree_map(np.asarray, got)
+
+    return drive
 
 
 def drive_idm(sw: Sweep) -> tuple:
@@ -367,9 +374,10 @@ def run_job(out: str, name: str, which: str, compile_cache: str | None = None) -
         doc |= rec | {"check": _check(out, IDM, rec)}
     else:
         choices = seed_choices(out, sw, name, which)
-        seeds = []
+        seeds, drive = [], None
         for g, run in load_seed_params(out, sw, name, choices).items():
-            tr_over, tr_dens = drive_seeds(sw, run)
+            drive = drive or seed_drivers(sw, run)  # one compilation for every group
+            tr_over, tr_dens = drive(run.params)
             mine = [c for c in choices if c["group"] == g]
             for k, c in enumerate(mine):
                 one = _slice(tr_over, k), _slice(tr_dens, k)
