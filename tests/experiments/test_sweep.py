@@ -100,9 +100,15 @@ def test_results_match_the_figures_and_the_logs(local_sweep):
     assert te["options"]["overtaking"]["d"] == pytest.approx(traces["overtaking"].d[0].tolist())
     bars = figs["training_time"]["data"]["bars"]
     assert bars["options"] == pytest.approx(tr["train_wall_s"])
-    act = figs["option_activity"]["data"]["options"]
-    assert act == pytest.approx(te["options"]["option_activity"])
-    assert sum(act.values()) == pytest.approx(1.0)  # one option at a time in this setup
+    act = figs["option_activity"]["data"]  # by slot: {slot: {policy: {option: share}}}
+    slots = te["options"]["option_activity_slots"]
+    for slot in ("longitudinal", "lateral"):
+        assert act[slot]["options"] == pytest.approx(slots[slot])
+    # one option at a time in this setup, held in both slots: the longitudinal ones and the
+    # lane changes share every step, as the pooled shares do
+    lon, lat = slots["longitudinal"], slots["lateral"]
+    assert sum(lon.values()) + lat["lane_left"] + lat["lane_right"] == pytest.approx(1.0)
+    assert sum(te["options"]["option_activity"].values()) == pytest.approx(1.0)
 
 
 def _comparable(data):
@@ -344,3 +350,47 @@ def test_an_archive_keeps_what_the_report_needs_and_resumes_to_the_same_results(
         assert again[part] == data[part], part
     # a redrawn report keeps the wall-clock of the invocation that ran the units
     assert again["invocation_wall_s"] == data["invocation_wall_s"] > 1.0
+
+
+def test_every_seed_is_tested_on_the_selected_policys_episodes(local_sweep, cache, tmp_path):
+    """optdrive test-seeds on the tiny sweep: every seed of the setup on the test units'
+    episodes; the selected seed's numbers are its test unit's (the same keys and
+    parameters: the same rewards, episode by episode), and IDM/MOBIL's too; a rerun runs
+    nothing; the report adds an interval and a verdict over all seeds to every claim."""
+    import shutil
+
+    from optdrive.experiments import seeds
+    from optdrive.experiments.report import redraw
+    from optdrive.rollout.metrics import summary
+
+    src, data = local_sweep
+    out = tmp_path / "copy"  # the fixture's folder stays as the other tests read it
+    shutil.copytree(src, out)
+    files = seeds.run_test_seeds(out, workers=2, compile_cache=cache, echo=quiet)
+    assert set(files) == {"idm", "options"}
+    doc = json.loads((out / "seeds" / "options.json").read_text())
+    sel = data["training"]["options"]["selected"]
+    assert [s["seed"] for s in doc["seeds"]] == [0, 1]
+    (mine,) = [s for s in doc["seeds"] if s["selected"]]
+    assert mine["seed"] == sel["seed"] and mine["tested"]["episode"] == sel["episode"]
+    assert all(s["own"] for s in doc["seeds"])  # a full run keeps every evaluation's params
+    test = data["tests"]["options"]
+    for k, stat in (("reward_mean", "mean"), ("reward_mean", "min"), ("reward_mean", "max"),
+                    ("centre_offset", "mean"), ("right_lane_share", "mean")):  # fmt: skip
+        got = [summary(x)[stat] for x in mine["density"][k]]
+        assert got == test["density"][k][stat], (k, stat)  # E = 2: both episodes, exactly
+    assert mine["overtaking"]["v"] == test["overtaking"]["v"]
+    assert mine["overtaking"]["d"] == test["overtaking"]["d"]
+    assert mine["speed_change_share"] == test["speed_change_share"]
+    assert doc["check"]["equal"] and doc["check"]["seed"] == sel["seed"]
+    idm = json.loads((out / "seeds" / "idm.json").read_text())
+    assert idm["check"]["equal"]
+    before = {p: p.stat().st_mtime_ns for p in (out / "seeds").iterdir()}
+    seeds.run_test_seeds(out, workers=2, compile_cache=cache, echo=quiet)
+    assert {p: p.stat().st_mtime_ns for p in (out / "seeds").iterdir()} == before
+
+    got = redraw(out)
+    assert got["seeds"]["options"]["n_seeds"] == 2
+    for row, old in zip(got["claims"], data["claims"], strict=True):
+        assert row["verdict_paper"] == old["verdict"] and "uncertainty" in row
+    assert "## Every seed" in (out / "report.md").read_text()
