@@ -78,3 +78,19 @@ def test_the_writer_holds_no_semaphores(tmp_path, monkeypatch):
     finally:
         mp.set_start_method(before, force=True)
     assert made == []
+
+
+def test_two_writers_opened_in_one_second_keep_two_files(tmp_path):
+    """A run resumed in the same process within the second its writer was opened (the
+    Python API, a warm compile cache) must not truncate the first writer's events, and
+    the names sort in opening order (TensorBoard applies a purge to the files before)."""
+    first = TensorBoard(tmp_path)
+    first.scalars("eval", {"return": 1.0}, step=1)
+    first.scalars("eval", {"return": 1.5}, step=2)
+    second = TensorBoard(tmp_path, purge_step=2)
+    second.scalars("eval", {"return": 2.0}, step=2)
+    first.close(), second.close()
+    names = sorted(p.name for p in tmp_path.glob("events.out.tfevents.*"))
+    assert len(names) == 2
+    assert [e.step for e in read_events(tmp_path / names[0]) if e.summary.value] == [1, 2]
+    assert tensorboard_scalars(tmp_path) == [("eval/return", 1, 1.0), ("eval/return", 2, 2.0)]

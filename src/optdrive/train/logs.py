@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import os
 import time
 from pathlib import Path
@@ -88,6 +89,9 @@ def _int_if_whole(v):
     return v
 
 
+_OPENED = itertools.count()  # TensorBoard writers opened by this process
+
+
 class TensorBoard:
     """Scalars per seed (`seed3/return`) and their mean over seeds (`mean/return`).
 
@@ -103,9 +107,12 @@ class TensorBoard:
 
         self._event = Event
         Path(logdir).mkdir(parents=True, exist_ok=True)
-        # the file is named by the second it was opened in: the pid keeps a resume within
-        # that second from overwriting it
-        self.w = EventsWriter(str(Path(logdir) / "events"), f".{os.getpid()}")
+        # the file is named by the second it was opened in: the pid keeps a resume in
+        # another process within that second from overwriting it, and a per-process count
+        # (zero-padded, so names sort in opening order) one in this process (a run resumed
+        # through the Python API within a second truncated the killed run's events)
+        suffix = f".{os.getpid()}.{next(_OPENED):04d}"
+        self.w = EventsWriter(str(Path(logdir) / "events"), suffix)
         if purge_step is not None:
             start = SessionLog(status=SessionLog.START)
             self.w.write_event(Event(step=purge_step, wall_time=time.time(), session_log=start))
