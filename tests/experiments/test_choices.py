@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from optdrive.experiments import choices as CH
+from tests.paper_source import paper_tex
 
 QUICK = Path(__file__).parents[2] / "docs" / "results" / "quick" / "results.json"
 
@@ -26,18 +27,9 @@ def test_every_choice_has_all_five_fields_and_says_when_it_was_decided():
     assert {"traffic mix", "keep-right penalty"} <= after  # chosen to make options overtake
 
 
-def _tex():
-    here = Path(__file__).resolve().parents[2]
-    for root in (here, here.parent):
-        tex = root / "shared" / "paper" / "hybrid-options.tex"
-        if tex.exists():
-            return tex
-    return None
-
-
-@pytest.mark.skipif(_tex() is None, reason="the paper's LaTeX source is not here")
+@pytest.mark.skipif(paper_tex() is None, reason="the paper's LaTeX source is not here")
 def test_the_paper_column_quotes_the_paper_or_says_silent():
-    tex = " ".join(_tex().read_text().split())
+    tex = " ".join(paper_tex().read_text().split())
     for c in CH.CHOICES:
         if not c.paper.startswith("silent"):
             for part in c.paper.split(" [...] "):

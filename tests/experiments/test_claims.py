@@ -1,12 +1,12 @@
 """Each claim check on synthetic report data: holds, does not hold, or not measured."""
 
 import copy
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from optdrive.experiments import claims as C
+from tests.paper_source import paper_tex
 
 DENS = [1.0, 5.0, 12.0, 20.0]  # 1 below the training range (3 to 8), the last two above it
 
@@ -286,18 +286,9 @@ def test_every_row_quotes_the_sentence_it_reads():
     assert all(r["paper"] == C.PAPER[n] and r["paper"] for r, n in zip(rows, NAMES, strict=True))
 
 
-def _paper_tex():
-    here = Path(__file__).resolve().parents[2]
-    for root in (here, here.parent):
-        tex = root / "shared" / "paper" / "hybrid-options.tex"
-        if tex.exists():
-            return tex
-    return None
-
-
-@pytest.mark.skipif(_paper_tex() is None, reason="the paper's LaTeX source is not here")
+@pytest.mark.skipif(paper_tex() is None, reason="the paper's LaTeX source is not here")
 def test_the_quoted_sentences_are_verbatim_from_the_paper():
-    tex = " ".join(_paper_tex().read_text().split())
+    tex = " ".join(paper_tex().read_text().split())
     for name, quote in C.PAPER.items():
         for part in quote.split(" [...] "):
             assert part in tex, (name, part)

@@ -949,18 +949,26 @@ def _above_range(data, seeds, need, metric):
     return per, dens[sel].tolist()
 
 
-def u_high_density_best(data, seeds, row):
+def _above_range_comparison(data, seeds, metric: str, what: str, higher_first: bool):
+    """Continuous and hybrid against options and combined on the per-seed mean of
+    `metric` over the test densities above the training range: each of the four pairs
+    (a, b) asks a > b, with continuous and hybrid first (higher_first) or second."""
     need = [CONT, HYB, OPT, COMB]
-    per, dens = _above_range(data, seeds, need, "reward_mean")
+    per, dens = _above_range(data, seeds, need, metric)
     if per is None:
         return _not_measured(dens)
     r = Resampler()
     values = [_value(s, *bootstrap_mean(per[s], s, r)) for s in need]
-    parts = _compare(r, per, [(a, b) for a in (CONT, HYB) for b in (OPT, COMB)])
-    method = f"{UNPAIRED}; per seed its mean reward over the test densities {dens}"
+    pairs = [(a, b) if higher_first else (b, a) for a in (CONT, HYB) for b in (OPT, COMB)]
+    parts = _compare(r, per, pairs)
+    method = f"{UNPAIRED}; per seed its mean {what} over the test densities {dens}"
     n_ep = _episodes(seeds, CONT) * len(dens)
     n_seeds = {s: len(per[s]) for s in need}
     return combine(p["verdict"] for p in parts), _uncertainty(method, n_seeds, n_ep, values, parts)
+
+
+def u_high_density_best(data, seeds, row):
+    return _above_range_comparison(data, seeds, "reward_mean", "reward", higher_first=True)
 
 
 def _lane_stats(r, seeds, s):
@@ -1078,17 +1086,9 @@ def u_option_setups_centred(data, seeds, row):
 
 
 def u_right_lane_less(data, seeds, row):
-    need = [CONT, HYB, OPT, COMB]
-    per, dens = _above_range(data, seeds, need, "right_lane_share")
-    if per is None:
-        return _not_measured(dens)
-    r = Resampler()
-    values = [_value(s, *bootstrap_mean(per[s], s, r)) for s in need]
-    parts = _compare(r, per, [(b, a) for a in (CONT, HYB) for b in (OPT, COMB)])
-    method = f"{UNPAIRED}; per seed its mean right-lane share over the test densities {dens}"
-    n_ep = _episodes(seeds, CONT) * len(dens)
-    n_seeds = {s: len(per[s]) for s in need}
-    return combine(p["verdict"] for p in parts), _uncertainty(method, n_seeds, n_ep, values, parts)
+    return _above_range_comparison(
+        data, seeds, "right_lane_share", "right-lane share", higher_first=False
+    )
 
 
 def u_velocity_profiles(data, seeds, row):
