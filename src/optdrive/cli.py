@@ -305,6 +305,42 @@ def seeds(cmd: Seeds) -> dict:
     return seeds.main(cmd.out, cmd.workers, cmd.which, cmd.compile_cache)
 
 
+@dataclass
+class Ablate:
+    """Run the whole protocol under each variant of a named ablation (experiments.ablation:
+    'choices' sets the paper-silent traffic mix and keep-right penalty to their plain
+    defaults beside today's), test every seed of each, and write OUT/results.json and
+    OUT/report.md with the variants' claims side by side. Resumable, as `reproduce`."""
+
+    ablation: tyro.conf.Positional[Literal["choices"]]
+    """The ablation (experiments.ablation.ABLATIONS)."""
+    out: Path = Path("runs/ablation")
+    """Output folder; each variant in OUT/<variant>."""
+    budget: Literal["quick", "paper", "tiny"] = "paper"
+    """The budget every variant starts from (see `optdrive reproduce --help`)."""
+    workers: int = 0
+    """Worker processes; 0: all cores."""
+    change: Overrides = field(default_factory=Overrides)
+    """Budget fields to change for every variant (flags without a prefix, as `reproduce`);
+    a field the variant sets is refused."""
+    compile_cache: str = ""
+    """Folder of JAX's persistent compilation cache ('': each variant's OUT/<variant>/.jax_cache;
+    'none': no cache)."""
+    allow_code_change: bool = False
+    """As `reproduce --allow-code-change`."""
+
+
+def ablate(cmd: Ablate) -> dict:
+    from optdrive.experiments import ablation
+
+    result = ablation.run(
+        cmd.ablation, cmd.out, cmd.budget, cmd.change, cmd.workers, cmd.compile_cache,
+        print, cmd.allow_code_change,
+    )  # fmt: skip
+    print(f"wrote {cmd.out / 'results.json'} and {cmd.out / 'report.md'}")
+    return result
+
+
 class _Echo:
     """print() to one stream, which the progress view draws on too."""
 
@@ -374,15 +410,15 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
         out = _out_arg(rest) or Train().out
         again = shlex.join(["optdrive", "train", "--out", str(out), "--resume"])
         return f"optdrive train: interrupted; the last checkpoint is kept; resume with: {again}"
-    if cmd == "test-seeds":
-        again = shlex.join(["optdrive", "test-seeds", *rest])
-        return f"optdrive test-seeds: interrupted; the setups done are kept; resume with: {again}"
+    if cmd in ("test-seeds", "ablate"):
+        again = shlex.join(["optdrive", cmd, *rest])
+        return f"optdrive {cmd}: interrupted; what finished is kept; resume with: {again}"
     return f"optdrive {cmd}: interrupted"
 
 
 COMMANDS = (
-    "reproduce", "report", "test-seeds", "train", "evaluate", "render", "bench", "archive",
-    "export-pretrained",
+    "reproduce", "report", "test-seeds", "ablate", "train", "evaluate", "render", "bench",
+    "archive", "export-pretrained",
 )  # fmt: skip
 
 
@@ -421,6 +457,8 @@ def _run(cmd: str, rest: list[str]) -> None:
         report(tyro.cli(Report, args=rest, prog="optdrive report"))
     elif cmd == "test-seeds":
         seeds(tyro.cli(Seeds, args=rest, prog="optdrive test-seeds"))
+    elif cmd == "ablate":
+        ablate(tyro.cli(tyro.conf.OmitArgPrefixes[Ablate], args=rest, prog="optdrive ablate"))
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
     elif cmd == "export-pretrained":
