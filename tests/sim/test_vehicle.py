@@ -114,3 +114,46 @@ def test_track_is_the_controllers_then_rk4_in_substeps():
             want = rk4_step(CIRCUIT, s, d, g, v, a, delta, length, P.lr_frac, h)
         got = track(CIRCUIT, P, kin, v_ref, d_ref, length, DT, substeps)
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6)
+
+
+def test_a_lorry_changing_right_on_an_arc_keeps_its_box_on_the_road():
+    """A 12 m x 2.5 m vehicle changing into the rightmost lane, straight and on the
+    circuit's arcs, at 15-40 m/s: its turned box never crosses the road's right edge and it
+    overshoots the lane centre no more than a car (0.03 m; at the car's gain: up to 0.8 m)."""
+    from optdrive.sim.collisions import box_half_extents
+    from optdrive.sim.vehicle import track
+
+    cfg = SimConfig(road="circuit")
+    centre = 0.5 * cfg.lane_width
+
+    @jax.jit
+    def change(v0, s0):
+        def step(kin, _):
+            kin = track(CIRCUIT, P, kin, v0, centre, 12.0, cfg.dt, cfg.substeps)
+            _, lat = box_half_extents(12.0, 2.5, kin[2])
+            return kin, (kin[1] - lat, kin[1])
+
+        kin = (s0, jnp.float32(3 * centre), jnp.float32(0.0), v0)
+        return jax.lax.scan(step, kin, None, length=200)[1]
+
+    for v0 in (15.0, 25.0, 35.0, 40.0):
+        for s0 in (0.0, 300.0, 500.0):  # straight, on an arc, leaving it
+            edge, d = change(jnp.float32(v0), jnp.float32(s0))
+            assert float(edge.min()) > 0.2, (v0, s0, float(edge.min()))
+            assert float(d.min()) > centre - 0.05, (v0, s0, float(d.min()))  # a car: 0.03
+            assert abs(float(d[-1]) - centre) < 0.05
+
+
+def test_the_length_scaled_gain_leaves_cars_unchanged():
+    """Up to 5 m the steering is exactly delta_nom + k_d dd; longer, the gain falls as 1 / L."""
+    from optdrive.sim.vehicle import nominal_steer
+
+    s, d, g, v = jnp.array(100.0), jnp.array(3.0), jnp.array(0.01), jnp.array(25.0)
+    for length, k in ((4.0, P.k_d), (5.0, P.k_d), (10.0, P.k_d / 2)):
+        nom = nominal_steer(CIRCUIT, s, d, g, v, length, P, DT)
+        got = lateral_control(0.2, CIRCUIT, s, d, g, v, length, P, DT)
+        want = jnp.clip(nom + k * 0.2, -P.steer_max, P.steer_max)
+        if length <= 5.0:
+            assert float(got) == float(want)
+        else:
+            np.testing.assert_allclose(float(got), float(want), rtol=1e-6)

@@ -1,6 +1,12 @@
-"""Collisions: overlapping boxes (longitudinal and lateral gap <= 0) or leaving the road.
+"""Collisions: overlapping boxes or leaving the road.
 
-Boxes are aligned with the road frame, their half extents grown by the heading error.
+A vehicle's box is its rectangle turned by its heading error gamma in the road frame
+(s, d), treated as flat over a vehicle's length. Two boxes collide where their rectangles
+overlap (separating axes). The road-aligned box that encloses a turned one
+(`half_extents`) is what the safety bounds keep apart (sim.safety): conservative, but as a
+collision test it flagged vehicles that did not touch: a 7-12 m vehicle turned 0.05 rad
+"hit" one ahead in the next lane whose rectangle was about 0.35 m clear of its own. Leaving the
+road is exact with the enclosing box: its lateral extent is the rectangle's.
 """
 
 from __future__ import annotations
@@ -22,6 +28,26 @@ def half_extents(state: SimState):
     return box_half_extents(state.length, state.width, state.gamma)
 
 
+def _reach(length, width, gamma, ax_s, ax_d):
+    """Half the projection (...) (m) of a turned rectangle onto a unit axis (ax_s, ax_d)."""
+    c, s = jnp.cos(gamma), jnp.sin(gamma)
+    return 0.5 * (length * jnp.abs(c * ax_s + s * ax_d) + width * jnp.abs(c * ax_d - s * ax_s))
+
+
+def boxes_overlap(ds, dd, l1, w1, g1, l2, w2, g2):
+    """(...) bool: rectangle 2, centred (ds, dd) (m) from rectangle 1 in the road frame,
+    overlaps rectangle 1 (lengths l, widths w (m), headings g (rad)). Separating axis test
+    on the four edge normals; touching is not overlapping."""
+    hit = True
+    for g in (g1, g2):
+        c, s = jnp.cos(g), jnp.sin(g)
+        for ax_s, ax_d in ((c, s), (-s, c)):
+            gap = jnp.abs(ds * ax_s + dd * ax_d)
+            reach = _reach(l1, w1, g1, ax_s, ax_d) + _reach(l2, w2, g2, ax_s, ax_d)
+            hit = hit & (gap < reach)
+    return hit
+
+
 def off_road(road: Road, state: SimState):
     """(N,) bool: the box crosses a road edge (valid vehicles only)."""
     _, lat = half_extents(state)
@@ -29,16 +55,16 @@ def off_road(road: Road, state: SimState):
 
 
 def ego_collision(road: Road, state: SimState):
-    """() bool: the ego's box overlaps a valid vehicle's box or leaves the road."""
-    lon, lat = half_extents(state)
+    """() bool: the ego's rectangle overlaps a valid vehicle's or its box leaves the road."""
     ds = road.delta_s(state.s[0], state.s)
-    hit = (jnp.abs(ds) < lon[0] + lon) & (jnp.abs(state.d - state.d[0]) < lat[0] + lat)
+    ln, w, g = state.length, state.width, state.gamma
+    hit = boxes_overlap(ds, state.d - state.d[0], ln[0], w[0], g[0], ln, w, g)
     hit = hit & state.valid & (jnp.arange(state.n) != 0)
     return jnp.any(hit) | off_road(road, state)[0]
 
 
 def colliding(road: Road, state: SimState, lead_idx):
-    """(N,) bool: a valid vehicle whose box overlaps a lane leader's box, or is off the road.
+    """(N,) bool: a valid vehicle whose rectangle overlaps a lane leader's, or off the road.
 
     `lead_idx` (N, n_lanes) are leaders per lane (from neighbours.lane_neighbours, index N
     where none). Two boxes that overlap share a lane and are adjacent in it, so checking
@@ -46,11 +72,11 @@ def colliding(road: Road, state: SimState, lead_idx):
     step earlier are used for the new positions (vehicles move < 4 m per step).
     """
     n = state.n
-    lon, lat = half_extents(state)
     j = jnp.minimum(lead_idx, n - 1)
     has = lead_idx < n
     ds = road.delta_s(state.s[:, None], state.s[j])
-    hit = (jnp.abs(ds) < lon[:, None] + lon[j]) & (
-        jnp.abs(state.d[:, None] - state.d[j]) < lat[:, None] + lat[j]
+    ln, w, g = state.length, state.width, state.gamma
+    hit = boxes_overlap(
+        ds, state.d[j] - state.d[:, None], ln[:, None], w[:, None], g[:, None], ln[j], w[j], g[j]
     )
     return state.valid & (jnp.any(hit & has, axis=1) | off_road(road, state))

@@ -97,6 +97,10 @@ class SimConfig:
 
 JAM_SPACING = 10.0
 """Centre-to-centre spacing (m) below which vehicles do not fit (5 m car + 5 m gap)."""
+MAX_LENGTH = 12.0
+"""Longest vehicle (m) the parameters accept: a rigid lorry, the longest that `optdrive
+bench safety --traffic lorry` checks. Denser traffic allows less (validate_params: no
+overlap at reset)."""
 
 
 @struct.dataclass
@@ -260,10 +264,22 @@ def validate_params(config: SimConfig, params: EnvParams) -> None:
         )
     if c("length_max") is not None:
         _require(
-            c("length_max") < JAM_SPACING,
+            c("length_max") <= MAX_LENGTH,
             "length_max",
             c("length_max"),
-            f"must be < the jam spacing {JAM_SPACING} m",
+            f"must be <= {MAX_LENGTH:g} m (a lorry; longer ones are not checked)",
+        )
+    if None not in (c("length_max"), c("density_max"), c("spacing_jitter")):
+        # random traffic starts equally spaced with a jitter of +-spacing_jitter spacings
+        # per vehicle: at density_max two neighbours may start this close, centre to centre
+        closest = 1000.0 / max(c("density_max"), 1e-9) * (1.0 - 2.0 * c("spacing_jitter"))
+        _require(
+            config.scenario != "random" or c("length_max") < closest,
+            "length_max",
+            c("length_max"),
+            f"vehicles overlap at reset: at density_max={c('density_max')!r} two may start "
+            f"{closest:.3g} m apart (centre to centre, spacing_jitter="
+            f"{c('spacing_jitter')!r})",
         )
     if c("density_max") is not None and config.scenario == "random":
         need = max_vehicles_for_density(config, c("density_max"))
@@ -297,6 +313,7 @@ TRAFFIC_MIXES = {
         "rule_fast_hi": 4.0,
     },
     "varied": {"rule_slow_lo": -10.0, "rule_slow_hi": -5.0},
+    "lorry": {"length_max": 12.0, "width_max": 2.5},
     "spread": {
         "rule_frac_min": 0.5,
         "rule_frac_max": 1.0,
@@ -314,7 +331,8 @@ every one wanting 1-4 m/s above the limit (frequent overtaking); varied: the def
 with the slow drivers 5-10 m/s below the limit (lorries and cautious drivers: slower than
 the ~4.2 m/s below the limit at which, under the default reward weights, following costs
 more per step than driving in the middle lane); spread: 50-100 % rule-based, slow ones
-10-18 m/s below the limit and fast ones 3-8 m/s above it."""
+10-18 m/s below the limit and fast ones 3-8 m/s above it; lorry: the defaults with vehicles
+4-12 m long and 1.6-2.5 m wide (cars to rigid lorries)."""
 
 
 def traffic_mix(params: EnvParams, name: str) -> EnvParams:

@@ -66,8 +66,19 @@ def longitudinal_control(dv, v, params, dt):
     return jnp.maximum(a, -v / dt)
 
 
+STEER_LENGTH = 5.0
+"""Vehicles longer than this (m) steer with the gain k_d * STEER_LENGTH / length."""
+
+
 def lateral_control(dd, road: Road, s, d, gamma, v, length, params, dt):
-    """Steering (rad) tracking a lateral offset change `dd` (m): delta = delta_nom + k_d dd.
+    """Steering (rad) tracking a lateral offset change `dd` (m): delta = delta_nom + k dd,
+    k = k_d for a car, k_d * STEER_LENGTH / length for a longer vehicle.
+
+    Why the length: a change builds up heading at v sin(beta) / l_r, and steering held at
+    its limit steer_max must take it out again. At the full gain a 12 m lorry turns more
+    than that limit can undo in time: it overshot the lane centre by up to 0.8 m (35 m/s,
+    the circuit's arcs), and its turned box crossed the road edge. At the scaled gain it
+    settles without overshoot (tests/sim/test_vehicle.py); cars (<= 5 m) are unchanged.
 
     delta_nom aligns the velocity with the lane over the coming step of length `dt`: with
     beta held, the heading drifts at v (beta / l_r - kappa_eff), so the step-averaged
@@ -76,7 +87,8 @@ def lateral_control(dd, road: Road, s, d, gamma, v, length, params, dt):
     instead would overshoot the heading whenever dt v / l_r > 1 (e.g. 30 m/s, 0.1 s).
     """
     delta_nom = nominal_steer(road, s, d, gamma, v, length, params, dt)
-    return jnp.clip(delta_nom + params.k_d * dd, -params.steer_max, params.steer_max)
+    k = params.k_d * jnp.minimum(1.0, STEER_LENGTH / length)
+    return jnp.clip(delta_nom + k * dd, -params.steer_max, params.steer_max)
 
 
 def nominal_steer(road: Road, s, d, gamma, v, length, params, dt):
