@@ -78,9 +78,16 @@ AS_FROM_A_TERMINAL = (
 )
 
 
-def popen(argv, **kw) -> tuple[subprocess.Popen, Output]:
+# ... and as such a shell starts it: `cmd &` in a script, or a supervisor's child
+AS_A_BACKGROUND_JOB = AS_FROM_A_TERMINAL.replace("SIG_DFL", "SIG_IGN")
+
+
+def popen(argv, background: bool = False, **kw) -> tuple[subprocess.Popen, Output]:
+    """Start argv as from a terminal (SIGINT at its default), or as a background job of a
+    shell without job control (background: SIGINT inherited ignored)."""
+    start = AS_A_BACKGROUND_JOB if background else AS_FROM_A_TERMINAL
     proc = subprocess.Popen(
-        [sys.executable, "-c", AS_FROM_A_TERMINAL, *argv],
+        [sys.executable, "-c", start, *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

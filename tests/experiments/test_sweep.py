@@ -141,11 +141,56 @@ def _log(out: Path):
     return [json.loads(x) for x in (out / "units" / "log.jsonl").read_text().splitlines()]
 
 
-def _reproduce(out: Path, cache: str, *flags: str):
+def _reproduce(out: Path, cache: str, *flags: str, **kw):
     # local workers run with the flags of the fixture's: their programs come from the cache
     cmd = [sys.executable, "-m", "optdrive.cli", "reproduce", "--budget", "tiny",
            "--setups", "options", "--out", str(out), "--compile-cache", cache, *flags]  # fmt: skip
-    return popen(cmd, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    return popen(cmd, env=os.environ | {"PYTHONUNBUFFERED": "1"}, **kw)
+
+
+def _stops_alone_at_sigint(proc, output, command: str) -> None:
+    """SIGINT to `proc` alone (not its process group, as `kill -INT PID` or a supervisor
+    sends it) once its two workers run: it exits within 15 s, its workers with it."""
+    try:
+        workers = wait_until(lambda: len(_workers(proc)) >= 3 and _workers(proc), "workers")
+        os.kill(proc.pid, signal.SIGINT)
+        assert output.finish(timeout=15) == 130, output.text()
+        assert output.stream("err")[-1].startswith(f"optdrive {command}: interrupted")
+        _, alive = psutil.wait_procs(workers, timeout=15)  # what the parent left running
+        assert not alive, alive
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # its own session: the workers too
+            proc.wait()
+
+
+@pytest.mark.parametrize("background", [False, True], ids=["terminal", "background-job"])
+def test_sigint_to_the_parent_alone_stops_the_sweep_and_its_workers(tmp_path, cache, background):
+    """From a terminal SIGINT is at its default; a shell without job control starts a
+    background job with it ignored, which the command must take back (it did not stop
+    in 90 s: the workers ignore SIGINT and the parent did too)."""
+    out = tmp_path / "alone"
+    proc, output = _reproduce(
+        out, cache, "--workers", "2", start_new_session=True, background=background
+    )
+    log = out / "units" / "log.jsonl"
+    wait_until(lambda: log.exists() and '"event": "start"' in log.read_text(), "a unit start")
+    _stops_alone_at_sigint(proc, output, "reproduce")
+
+
+def test_sigint_to_test_seeds_alone_stops_it_and_its_workers(local_sweep, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(local_sweep[0], out)
+    # no compilation cache: the workers compile for many seconds, so none is done first
+    cmd = [sys.executable, "-m", "optdrive.cli", "test-seeds", str(out), "--workers", "2"]
+    env = os.environ | {"PYTHONUNBUFFERED": "1"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    proc, output = popen(cmd, env=env, start_new_session=True, background=True)
+    output.wait_for(r"policies tested")
+    _stops_alone_at_sigint(proc, output, "test-seeds")
+    assert not list((out / "seeds").glob("*.json"))
 
 
 def _workers(proc) -> list[psutil.Process]:

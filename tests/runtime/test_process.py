@@ -56,3 +56,21 @@ def test_a_worker_ignores_ctrl_c():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout == "still here\n", out.stderr
+
+
+def test_a_command_that_inherits_ctrl_c_ignored_takes_it_back_while_it_runs():
+    """A shell without job control starts `cmd &` with SIGINT ignored; `kill -INT PID` must
+    still stop the command (its workers ignore SIGINT: the parent stops them)."""
+    import signal
+
+    from optdrive.runtime.process import Interrupt
+
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with Interrupt("interrupted"):
+            assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # as it was, after
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -10,7 +10,9 @@ reaches the whole process group, and the parent, which owns the sweep, stops the
 Ctrl-C: Python raises KeyboardInterrupt only when the main thread next runs Python code;
 a long XLA call (an episode at the paper budget) can hold it for a while. A thread woken
 by the signal itself (signal.set_wakeup_fd) ends the process after a grace period if the
-main thread has not, printing the same one line.
+main thread has not, printing the same one line. A command that inherits SIGINT ignored
+(started with `&` by a shell without job control: a script, a supervisor) takes it back:
+else `kill -INT PID` would do nothing, and the workers, which ignore it, would run on.
 
 Short writes that must not be cut (a checkpoint's zip) hold a Ctrl-C until they end
 (`ctrl_c_deferred`): a KeyboardInterrupt raised inside zipfile leaves it half-closed,
@@ -85,6 +87,7 @@ class Interrupt:
         self._said = False
         self._fds = None
         self._disarmed = threading.Event()
+        self._ignored = False
 
     def say(self) -> None:
         with self._lock:
@@ -107,6 +110,9 @@ class Interrupt:
     def __enter__(self) -> Interrupt:
         if threading.current_thread() is not threading.main_thread():
             return self  # signals reach the main thread only
+        self._ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        if self._ignored:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         r, w = os.pipe()
         os.set_blocking(w, False)
         self._old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
@@ -132,3 +138,6 @@ class Interrupt:
             signal.set_wakeup_fd(self._old)
             os.close(self._fds[1])
             self._fds = None
+        if self._ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            self._ignored = False
