@@ -36,8 +36,8 @@ def test_a_unit_goes_queued_compiling_training(tmp_path):
     ev.write([{"episode": 0, "seed": s, "reward_mean": 0.5} for s in range(seeds)])
     ep.write([{"episode": 1, "seed": s, "env_steps": 40, "wall_s": 14.0} for s in range(seeds)])
     s = unit_status(tmp_path, sw, u)
-    assert s.seed_steps_per_s == pytest.approx(seeds * 40 / 14.0)  # all there is
-    assert s.eta_s is None  # the first episode compiles: no ETA from it
+    # the first episode compiles: no speed or ETA from it
+    assert s.seed_steps_per_s is None and s.eta_s is None
     ep.write([{"episode": 2, "seed": s, "env_steps": 80, "wall_s": 18.0} for s in range(seeds)])
     ev.write([{"episode": 2, "seed": s, "reward_mean": 0.6 + 0.2 * s} for s in range(seeds)])
     s = unit_status(tmp_path, sw, u)
@@ -61,6 +61,34 @@ def test_a_test_unit_is_queued_until_a_worker_starts_it(tmp_path):
     os.utime(m, (1000.0, 1000.0))
     assert unit_status(tmp_path, sw, t, since=2000.0).state == "queued"
     assert unit_status(tmp_path, sw, t, since=500.0).state == "testing"
+
+
+def test_a_test_unit_shows_its_phase_and_episodes(tmp_path):
+    """A test unit writes its phase and the episodes of the phases done of its total; the
+    view shows them (not a bare 'testing' for minutes)."""
+    from optdrive.experiments.units import UnitProgress, episodes_of_test
+
+    sw = sweep()
+    t = unit(sw, "test")
+    m = started_marker(tmp_path, t)
+    m.parent.mkdir(parents=True)
+    m.write_text("{}")
+    assert unit_status(tmp_path, sw, t).text() == "testing"  # before its first phase
+    total = episodes_of_test(sw, t)
+    n, d = sw.test_episodes, len(sw.test_densities)
+    assert total == n * (1 + d) + 2 * n  # overtaking, densities, greedy and random masters
+    p = UnitProgress(tmp_path, t, total)
+    p.phase("overtaking", n)
+    p.phase("densities", n * d)
+    s = unit_status(tmp_path, sw, t)
+    assert (s.state, s.phase, s.episodes, s.total) == ("testing", "densities", n, total)
+    assert s.text() == f"testing: densities, {n}/{total} episodes"
+    # an older invocation's progress does not count
+    os.utime(p.path, (1000.0, 1000.0))
+    assert unit_status(tmp_path, sw, t, since=500.0).phase == "densities"
+    assert unit_status(tmp_path, sw, t, since=2000.0).text() == "testing"
+    idm = next(u for u in sw.units() if u.setup == "idm")
+    assert episodes_of_test(sw, idm) == n * (1 + d)
 
 
 def test_training_eta_counts_running_and_queued_units_over_the_workers():
@@ -88,11 +116,47 @@ def test_plain_lines_off_a_terminal_on_change_and_every_so_often():
     ]
 
 
-def test_live_bars_on_a_terminal():
-    class Tty(io.StringIO):
-        def isatty(self):
-            return True
+def test_plain_lines_say_once_when_training_is_done_and_test_phases_as_they_change():
+    lines = []
+    view = Display(3, 1, lines.append, io.StringIO(), every_s=3600)
+    view.update({"t": Status("testing", 0, 30, phase="overtaking")}, None, training_done=True)
+    view.update({"t": Status("testing", 0, 30, phase="overtaking")}, None, training_done=True)
+    view.update({"t": Status("testing", 10, 30, phase="densities")}, None, training_done=True)
+    assert lines == [
+        "  t: testing: overtaking, 0/30 episodes",
+        "  training done; testing t",
+        "  t: testing: densities, 10/30 episodes",
+    ]
 
+
+class Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_the_units_bar_drops_the_eta_once_training_is_done():
+    view = Display(3, 0, print, Tty())
+    view.update({"u": Status("training", 2, 3, eta_s=1.0)}, 1.0)
+    assert "training ends in about 1 s" in str(view.top)
+    view.update({"t": Status("testing", 0, 30, phase="overtaking")}, None, training_done=True)
+    assert "training ends" not in str(view.top) and "training done; testing t" in str(view.top)
+    view.update({"c": Status("compiling", total=3)}, None)  # no pace yet: no stale ETA
+    assert "training" not in str(view.top)
+    view.close()
+
+
+def test_a_new_bar_takes_a_free_line_not_a_running_units():
+    """Bars on one line overwrite each other's ends (`testing]ng]`)."""
+    view = Display(4, 0, print, Tty())
+    view.update({"a": Status("compiling"), "b": Status("compiling")}, None)
+    view.update({"b": Status("compiling"), "c": Status("testing")}, None)  # a ended
+    assert view.positions == {"b": 2, "c": 1}
+    view.update({"b": Status("compiling"), "c": Status("testing"), "d": Status("testing")}, None)
+    assert sorted(view.positions.values()) == [1, 2, 3]
+    view.close()
+
+
+def test_live_bars_on_a_terminal():
     lines, tty = [], Tty()
     view = Display(3, 1, lines.append, tty)
     view.update({"u": Status("training", 2, 3, seed_steps_per_s=100.0)}, 60.0)

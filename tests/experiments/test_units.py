@@ -25,5 +25,5 @@ def test_a_test_unit_takes_its_keys_from_sweep_test_keys(monkeypatch, tmp_path):
     monkeypatch.setattr(units, "sweep_test_keys", spy)
     sw = budget_sweep("quick")
     with pytest.raises(Taken) as e:  # before any env is built
-        units._run_tests(tmp_path, sw, "x", None, None, None)
+        units._run_tests(tmp_path, sw, "x", None, None, None, None, None)
     assert e.value.args == (sw.test_seed,)

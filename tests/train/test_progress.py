@@ -50,14 +50,19 @@ def test_no_bar_when_turned_off(capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_the_rate_counts_only_the_bars_own_episodes(capsys):
+def test_the_rate_counts_the_bars_own_episodes_after_its_first(capsys):
     """A resumed run's bar divides the steps of the episodes it saw by their wall-clock,
-    not all the run's steps by this process's time."""
+    not all the run's steps by this process's time; and not the first episode it saw,
+    which compiles."""
     from optdrive.train.progress import TrainProgress
 
-    c = tiny("options", episodes=5)
+    c = tiny("options", episodes=6)
     bar = TrainProgress(c, start_episode=3)
-    bar.episode({"return": np.zeros(2)}, 4, 2.0)
+    bar.episode({"return": np.zeros(2)}, 4, 30.0)  # compiled: 30 s
+    first = capsys.readouterr().err
+    bar.episode({"return": np.zeros(2)}, 5, 2.0)
+    bar.episode({"return": np.zeros(2)}, 6, 2.0)
     bar.close()
-    rate = c.seeds * c.episode_steps / 2.0
+    assert "seed-steps/s" not in first  # no rate from the compiling episode alone
+    rate = 2 * c.seeds * c.episode_steps / 4.0
     assert f"{rate:,.0f} seed-steps/s" in capsys.readouterr().err

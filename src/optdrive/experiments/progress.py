@@ -9,10 +9,13 @@ needs no channel to the workers and works the same for local and Ray workers.
               speed of the last 10 episodes: the first one compiles; once the parent
               has watched a unit for an evaluation period, the ETA is its wall-clock
               pace, evaluations and checkpoints included: WallPace)
-  testing     a test unit (no progress files; minutes at most)
+  testing     a test unit: its phase (overtaking, densities, gif, random master) and the
+              episodes of the phases done of its total (units/<unit>.progress)
 
-On a terminal: one live tqdm bar per running unit under a bar of the units done. Elsewhere
-(a log file, CI): a plain line per unit when it starts, and every `every_s` as it trains.
+On a terminal: one live tqdm bar per running unit under a bar of the units done, which
+says when training ends, then (training done) what is being tested. Elsewhere (a log
+file, CI): a plain line per unit when it starts or changes phase, and every `every_s` as
+it trains.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from optdrive.experiments.config import Sweep, Unit
-from optdrive.experiments.units import run_dir, started_marker
+from optdrive.experiments.units import progress_file, run_dir, started_marker
 
 PACE_EPISODES = 10  # speed and ETA from this many recent episodes
 
@@ -36,6 +39,11 @@ class Status:
     seed_steps_per_s: float | None = None
     eval_score: float | None = None
     eta_s: float | None = None  # of this unit's training
+    phase: str = ""  # of a test unit
+
+    def key(self) -> tuple[str, str]:
+        """What a plain-line view prints again on change."""
+        return self.state, self.phase
 
     def rates(self) -> str:
         """Speed, last evaluation and ETA (what a bar shows beside its episode count)."""
@@ -49,6 +57,8 @@ class Status:
         return ", ".join(parts)
 
     def text(self) -> str:
+        if self.state == "testing" and self.phase:
+            return f"testing: {self.phase}, {self.episodes}/{self.total} episodes"
         if self.state != "training":
             return self.state
         return ", ".join(p for p in (f"{self.episodes}/{self.total} episodes", self.rates()) if p)
@@ -70,7 +80,9 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
 
     if unit.kind != "train":
         m = started_marker(out, unit)
-        return Status("testing" if m.exists() and m.stat().st_mtime >= since else "queued")
+        if not (m.exists() and m.stat().st_mtime >= since):
+            return Status("queued")
+        return _test_status(progress_file(out, unit), since)
     d = run_dir(out, unit.setup, unit.group)
     total = sw.train.episodes
     if not (d / "config.json").exists():
@@ -84,14 +96,10 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         r = next(r for r in rows if int(r["episode"]) == e)
         return float(r["wall_s"]), float(r["env_steps"])
 
-    # the pace of the last PACE_EPISODES episodes: not the first, which compiles
+    # the pace of the last PACE_EPISODES episodes: not the first, which compiles (with one
+    # episode logged there is no pace yet)
     first = max(min(int(r["episode"]) for r in rows), last - PACE_EPISODES)
-    first_only = first == last  # one episode logged: all there is, compilation included
-    if first_only:
-        first, (w0, s0) = 0, (0.0, 0.0)
-    else:
-        w0, s0 = at(first)
-    w1, s1 = at(last)
+    (w0, s0), (w1, s1) = at(first), at(last)
     wall, steps, n = w1 - w0, s1 - s0, last - first
     seeds = len(sw.group_seeds(unit.group))
     evals = read_csv(d / "eval.csv")
@@ -107,9 +115,22 @@ def unit_status(out: Path, sw: Sweep, unit: Unit, since: float = 0.0) -> Status:
         total=total,
         seed_steps_per_s=seeds * steps / wall if wall > 0 else None,
         eval_score=score,
-        # not from the first episode alone: it includes the compilation
-        eta_s=per_episode * (total - last) if per_episode and not first_only else None,
+        eta_s=per_episode * (total - last) if per_episode else None,
     )
+
+
+def _test_status(path: Path, since: float) -> Status:
+    """A started test unit's phase and episodes, from its progress file (a killed
+    invocation's, older than `since`, does not count)."""
+    import json
+
+    try:
+        if path.stat().st_mtime < since:
+            return Status("testing")
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):  # not written yet
+        return Status("testing")
+    return Status("testing", int(doc["done"]), int(doc["total"]), phase=str(doc["phase"]))
 
 
 def training_eta(statuses: dict[str, Status], queued_train: int, total: int, workers: int):
@@ -163,7 +184,8 @@ class Display:
         self.live = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.echo, self.every_s = echo, every_s
         self.n_done = n_done
-        self.bars, self.said = {}, {}  # unit name -> tqdm bar / (state, time) last printed
+        self.bars, self.said = {}, {}  # unit name -> tqdm bar / (key, time) last printed
+        self.positions: dict[str, int] = {}  # unit name -> its bar's line
         self.top = None
         if self.live:
             from tqdm import tqdm
@@ -179,39 +201,69 @@ class Display:
         else:
             self.echo(line)
 
-    def update(self, statuses: dict[str, Status], eta_s: float | None) -> None:
+    def update(
+        self, statuses: dict[str, Status], eta_s: float | None, training_done: bool = False
+    ) -> None:
+        """statuses: of the running units; eta_s: until training ends (None: unknown);
+        training_done: no training unit is left to run (the ETA no longer applies)."""
+        summary = self._summary(statuses, eta_s, training_done)
         if self.live:
-            self._update_bars(statuses, eta_s)
+            self._update_bars(statuses, summary)
             return
         now, printed = time.monotonic(), False
         for name, s in statuses.items():
             last = self.said.get(name)
-            changed = last is None or last[0] != s.state
+            changed = last is None or last[0] != s.key()
             if s.state == "queued" or not (changed or now - last[1] >= self.every_s):
                 continue
-            self.said[name] = (s.state, now)
+            self.said[name] = (s.key(), now)
             self.echo(f"  {name}: {s.text()}")
             printed = True
-        if printed and eta_s is not None:
-            self.echo(f"  training ends in about {duration(eta_s)}")
+        if training_done:  # once, and again as the tests running change
+            if summary != self.said.get("", ("",))[0]:
+                self.said[""] = (summary, now)
+                self.echo(f"  {summary}")
+        elif printed and eta_s is not None:  # the ETA with news of a unit
+            self.echo(f"  {summary}")
 
-    def _update_bars(self, statuses, eta_s):
+    @staticmethod
+    def _summary(statuses, eta_s, training_done) -> str:
+        if training_done:
+            testing = [n for n, s in statuses.items() if s.state == "testing"]
+            return "training done" + (f"; testing {', '.join(testing)}" if testing else "")
+        return f"training ends in about {duration(eta_s)}" if eta_s is not None else ""
+
+    def _free_position(self) -> int:
+        """The lowest line under the units bar no running unit's bar holds (two bars on
+        one line overwrite each other's ends: `testing]ng]`)."""
+        taken = set(self.positions.values())
+        return next(p for p in range(1, len(taken) + 2) if p not in taken)
+
+    def _update_bars(self, statuses, summary: str):
         for name in [n for n in self.bars if n not in statuses]:
             self.bars.pop(name).close()
+            del self.positions[name]
         for name, s in statuses.items():
             if s.state == "queued":
                 continue
             bar = self.bars.get(name)
             if bar is None:
+                test = s.state == "testing"
+                self.positions[name] = self._free_position()
                 bar = self.bars[name] = self._tqdm(
                     total=s.total or None, desc=name, unit="ep", file=self.stream,
-                    position=len(self.bars) + 1, leave=False, dynamic_ncols=True,
+                    position=self.positions[name], leave=False, dynamic_ncols=True,
+                    # a test's episodes come a phase at a time: an ep/s rate would mislead
+                    bar_format="{desc}: {n_fmt}/{total_fmt} ep [{elapsed}{postfix}]" if test
+                    else None,
                 )  # fmt: skip
+            if s.total and bar.total != s.total:
+                bar.total = s.total
             if s.episodes > bar.n:
                 bar.update(s.episodes - bar.n)
-            bar.set_postfix_str(s.text() if s.state != "training" else s.rates())
-        if self.top is not None and eta_s is not None:
-            self.top.set_postfix_str(f"training ends in about {duration(eta_s)}")
+            bar.set_postfix_str(s.rates() if s.state == "training" else s.text())
+        if self.top is not None:
+            self.top.set_postfix_str(summary)
 
     def unit_done(self) -> None:
         self.n_done += 1
@@ -222,5 +274,6 @@ class Display:
         for bar in self.bars.values():
             bar.close()
         self.bars.clear()
+        self.positions.clear()
         if self.top is not None:
             self.top.close()

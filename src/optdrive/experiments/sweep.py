@@ -119,7 +119,9 @@ def run_units(
                 }
                 queued = sum(u.kind == "train" for u in todo)
                 n = getattr(ex, "workers", None) or workers or os.cpu_count() or 1
-                view.update(statuses, training_eta(statuses, queued, sweep.train.episodes, n))
+                eta = training_eta(statuses, queued, sweep.train.episodes, n)
+                training = queued or any(u.kind == "train" for u in running.values())
+                view.update(statuses, eta, training_done=not training)
     except KeyboardInterrupt:  # Ctrl-C: stop the running units now, not after they end
         stopped = True
         ex.terminate()

@@ -8,8 +8,11 @@
   test-idm             the same tests for the IDM/MOBIL ego
   test-shipped-<setup> the same tests for the policy of `setup` shipped with the package
                        (written as shipped-<setup>)
-A test writes  tests/<name>.npz  (traces, see drive.py) and  gifs/<name>.gif. A finished
-unit writes  units/<unit>.json  last (atomically): a resumed sweep skips those units.
+A test writes  tests/<name>.npz  (traces, see drive.py) and  gifs/<name>.gif, and as it
+goes  units/<unit>.progress  (its phase and episodes done of its total, which the parent's
+progress view reads: a test's density program is one compiled call, so the steps are its
+phases). A finished unit writes  units/<unit>.json  last (atomically): a resumed sweep skips
+those units.
 """
 
 from __future__ import annotations
@@ -33,6 +36,34 @@ def started_marker(out: Path, unit: Unit) -> Path:
     """Written by the worker when it starts the unit (the parent cannot tell a unit a
     worker runs from one queued in the executor)."""
     return Path(out) / UNIT_DIR / f"{unit.name}.started"
+
+
+def progress_file(out: Path, unit: Unit) -> Path:
+    """A test unit's {phase, done, total} (episodes), rewritten at each phase."""
+    return Path(out) / UNIT_DIR / f"{unit.name}.progress"
+
+
+class UnitProgress:
+    """Writes a test unit's progress file: `phase(name, episodes)` starts a phase of that
+    many episodes (those before it are done)."""
+
+    def __init__(self, out: Path, unit: Unit, total: int):
+        self.path, self.total, self.done, self.next = progress_file(out, unit), total, 0, 0
+
+    def phase(self, name: str, episodes: int = 0) -> None:
+        from optdrive.runtime.files import atomic_write_text
+
+        self.done = self.next
+        self.next = self.done + episodes
+        doc = {"phase": name, "done": self.done, "total": self.total, "time": time.time()}
+        atomic_write_text(self.path, json.dumps(doc))
+
+
+def episodes_of_test(sw: Sweep, unit: Unit) -> int:
+    """Episodes a test unit drives: the overtaking benchmark and every test density, and
+    for a learned setup its greedy and random masters on the training traffic."""
+    n = sw.test_episodes * (1 + len(sw.test_densities))
+    return n + 2 * sw.test_episodes if unit.kind == "test" and unit.setup != IDM else n
 
 
 def finished(out: Path, unit: Unit) -> dict | None:
@@ -89,12 +120,15 @@ def run_unit(out: str, sweep: dict, unit: Unit, compile_cache: str | None = None
     t0 = time.perf_counter()
     if unit.kind == "train":
         result = _train(out, sw, unit)
-    elif unit.kind == "shipped":
-        result = _test_shipped(out, sw, unit.setup)
-    elif unit.setup == IDM:
-        result = _test_idm(out, sw)
     else:
-        result = _test_learned(out, sw, unit.setup)
+        progress = UnitProgress(out, unit, episodes_of_test(sw, unit))
+        progress.phase("loading")
+        if unit.kind == "shipped":
+            result = _test_shipped(out, sw, unit.setup, progress)
+        elif unit.setup == IDM:
+            result = _test_idm(out, sw, progress)
+        else:
+            result = _test_learned(out, sw, unit.setup, progress)
     result = {
         "unit": unit.name,
         **result,
@@ -191,7 +225,9 @@ def sweep_test_keys(test_seed: int) -> tuple:
     return k_over, k_dens
 
 
-def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparams=None) -> dict:
+def _run_tests(
+    out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparams, progress: UnitProgress
+) -> dict:
     """Overtaking and density traces plus the overtaking GIF of one driver:
     he_of(sim config, env params) -> HierarchicalEnv, policy_of(he) -> its Policy."""
     from optdrive.experiments import drive
@@ -203,7 +239,9 @@ def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparam
     dens = he_of(drive.density_sim(c.sim, sw.test_densities), params)
     n, steps = sw.test_episodes, sw.overtaking_steps
     # the overtaking trace keeps its states: the GIF shows its first episode, the plotted one
+    progress.phase("overtaking", n)
     overtaking = drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams, True)
+    progress.phase("densities", n * len(sw.test_densities))
     traces = {
         "overtaking": overtaking,
         "density": drive.trace_densities(
@@ -211,6 +249,7 @@ def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparam
         ),
     }
     _save_traces(out / TEST_DIR / f"{name}.npz", traces)
+    progress.phase("gif")
     first = drive.first_episode(overtaking)
     gif = out / GIF_DIR / f"{name}.gif"
     gif.parent.mkdir(parents=True, exist_ok=True)
@@ -221,7 +260,7 @@ def _run_tests(out: Path, sw: Sweep, name: str, he_of, policy_of, params, pparam
     }
 
 
-def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
+def _test_learned(out: Path, sw: Sweep, setup: str, progress: UnitProgress) -> dict:
     import numpy as np
 
     from optdrive.experiments import drive
@@ -236,10 +275,12 @@ def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
         lambda he: run.policy,
         params,
         run.seed_params(local),
+        progress,
     )
     # the selected policy against its own random master, on the training traffic
     # (one program for both: a compilation of the env and options fewer)
     both = ("greedy", "random")
+    progress.phase("random master", 2 * sw.test_episodes)
     m = run.only(local).evaluate(episodes=sw.test_episodes, policy=both, seed=sw.test_seed)
     scores = {p: float(np.mean(m["reward_mean"][:, i])) for i, p in enumerate(both)}
     return {
@@ -250,7 +291,7 @@ def _test_learned(out: Path, sw: Sweep, setup: str) -> dict:
     }
 
 
-def _test_idm(out: Path, sw: Sweep) -> dict:
+def _test_idm(out: Path, sw: Sweep, progress: UnitProgress) -> dict:
     from optdrive.experiments import drive
     from optdrive.rollout import IDMPolicy
 
@@ -262,10 +303,12 @@ def _test_idm(out: Path, sw: Sweep) -> dict:
         lambda sim, p: drive.scenario_env(sim, p, "continuous"),
         lambda he: IDMPolicy(he.env),
         params,
+        None,
+        progress,
     )
 
 
-def _test_shipped(out: Path, sw: Sweep, setup: str) -> dict:
+def _test_shipped(out: Path, sw: Sweep, setup: str, progress: UnitProgress) -> dict:
     """The shipped policy of `setup` on this sweep's tests and traffic (as its own)."""
     from optdrive.experiments import drive
     from optdrive.train.pretrained import load_pretrained, meta
@@ -279,5 +322,6 @@ def _test_shipped(out: Path, sw: Sweep, setup: str) -> dict:
         lambda he: run.policy,
         sw.train.env_params(),
         run.seed_params(0),
+        progress,
     )
     return {"shipped": meta(setup), **files}

@@ -26,15 +26,22 @@ class TrainProgress:
         # the first evaluation and episode compile first: say so, not a bare 0 %
         self.bar.set_postfix_str("compiling…")
         self.last_eval: float | None = None
-        self.start, self.wall = start_episode, 0.0  # seed-steps/s: this bar's episodes
+        # seed-steps/s over the episodes after this bar's first report: the first one
+        # compiles (20-40 s), which would drag the rate down for the whole run
+        self.start: int | None = None
+        self.wall = 0.0
 
     def episode(self, metrics: dict, episodes_done: int, wall_s: float) -> None:
         """After an episode: metrics["return"] (R,); wall_s: that episode's wall-clock."""
         self.bar.update(episodes_done - self.bar.n)
-        self.wall += wall_s
-        steps = self.c.seeds * (episodes_done - self.start) * self.c.episode_steps
-        rate = steps / self.wall if self.wall > 0 else 0.0
-        text = f"ret {np.mean(metrics['return']):.1f}, {rate:,.0f} seed-steps/s"
+        text = f"ret {np.mean(metrics['return']):.1f}"
+        if self.start is None:
+            self.start = episodes_done
+        else:
+            self.wall += wall_s
+            steps = self.c.seeds * (episodes_done - self.start) * self.c.episode_steps
+            if self.wall > 0:
+                text += f", {steps / self.wall:,.0f} seed-steps/s"
         if self.last_eval is not None:
             text += f", eval {self.last_eval:.3f}"
         self.bar.set_postfix_str(text)
