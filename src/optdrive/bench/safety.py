@@ -7,8 +7,9 @@ Cells: road preset x traffic mix (sim.config.TRAFFIC_MIXES) x density, plus the 
 scenario on each road (episodes of CUT_IN_STEPS, so that every environment meets the
 cut-in many times).
 
-With `--no-safety-too`, the same random masters also drive with the safety layer off
-(physical limits only, options unconstrained), so its effect is a measured figure.
+By default (`--no-safety-off-too` to skip) the same random masters also drive with the
+safety layer off (physical limits only, options unconstrained), so its effect is a measured
+figure. A line per cell group and driver goes to stderr as it is measured.
 Lane changes are measured the same way in every mode, from the ego's lateral motion, as
 everywhere (`optdrive.rollout.metrics.lane_change_steps`).
 """
@@ -16,6 +17,7 @@ everywhere (`optdrive.rollout.metrics.lane_change_steps`).
 from __future__ import annotations
 
 import json as jsonlib
+import sys
 import time
 from dataclasses import dataclass
 
@@ -85,8 +87,9 @@ class SafetyBench:
     at --steps 2000000)."""
     drivers: tuple[str, ...] = DRIVERS
     """Which drivers: continuous, options, combined, hybrid (random masters), idm, sweep."""
-    no_safety_too: bool = True
-    """Also run the random masters with the safety layer off and report their collisions."""
+    safety_off_too: bool = True
+    """Also run the random masters with the safety layer off and report their collisions
+    (--no-safety-off-too: only with it on)."""
     seed: int = 0
     json: bool = False
     """Print one JSON object instead of a table."""
@@ -145,9 +148,9 @@ def run_safety_bench(cfg: SafetyBench) -> dict:
     n_cells = sum(len(labels) for _, labels, _ in groups)
     t_steps = max(1, cfg.steps // (n_cells * cfg.envs))
     runs = [(d, 1.0) for d in cfg.drivers]
-    if cfg.no_safety_too:
+    if cfg.safety_off_too:
         runs += [(d, 0.0) for d in cfg.drivers if d != "idm"]
-    cells, t0 = [], time.perf_counter()
+    cells, t0, done_runs = [], time.perf_counter(), 0
     for gi, (env, labels, per_cell) in enumerate(groups):
         runners = {}  # one compiled program per driver: the safety layer is a traced param
         for driver, layer in runs:
@@ -157,6 +160,15 @@ def run_safety_bench(cfg: SafetyBench) -> dict:
             key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), gi)
             keys = jax.random.split(key, len(labels) * cfg.envs)
             cnt, lc_time = jax.device_get(runners[driver](keys, params))
+            done_runs += 1
+            where = labels[0][0] if labels[0][0] == "cut_in" else f"density {labels[0][2]:g}"
+            print(
+                f"bench safety: {done_runs}/{len(groups) * len(runs)} {env.config.road} "
+                f"{where}, {driver} (safety {'on' if layer else 'off'}): "
+                f"{int(cnt[:, 0].sum())} ego collisions, {time.perf_counter() - t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
             for i, (scenario, mix, density) in enumerate(labels):
                 sl = slice(i * cfg.envs, (i + 1) * cfg.envs)
                 c = cnt[sl].sum(0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json as jsonlib
 import platform
 import resource
+import sys
 import time
 from dataclasses import dataclass
 
@@ -229,26 +230,29 @@ def run_sim_bench(cfg: SimBench) -> dict | list:
         raise ValueError(f"steps={cfg.steps}, repeats={cfg.repeats}: both must be >= 1")
     if cfg.gym and cfg.vector:
         raise ValueError("gym and vector: choose one of --gym and --vector")
+    if cfg.batch is not None and cfg.batch < 1:
+        raise ValueError(f"batch={cfg.batch}: must be >= 1 (leave it out for the table)")
     if cfg.vector:
-        batches = [cfg.batch] if cfg.batch else ([256] if cfg.json else [16, 256, 1024])
-        rows = [
-            vector_throughput(cfg.vehicles, b, cfg.steps, cfg.repeats, cfg.devices) for b in batches
-        ]
+        batches = [cfg.batch] if cfg.batch is not None else ([256] if cfg.json else [16, 256, 1024])
+        rows = []
+        for i, b in enumerate(batches):
+            rows.append(vector_throughput(cfg.vehicles, b, cfg.steps, cfg.repeats, cfg.devices))
+            _progress(i, len(batches), f"vector batch {b}", rows[-1]["env_steps_per_s"])
         cols = ["batch", "env_steps_per_s", "env_steps_per_s_median", "devices_used"]
         _emit(rows, cfg.json, cols + ["peak_rss_mb"])
         return rows[0] if cfg.json else rows
     if cfg.gym:
         res = gym_throughput(cfg.vehicles, steps=max(cfg.steps, 1000), repeats=cfg.repeats)
+        _progress(0, 1, "gym", res["gym_steps_per_s"])
         cols = ["gym_steps_per_s", "gym_steps_per_s_median", "vehicles", "steps", "peak_rss_mb"]
         _emit([res], cfg.json, cols)
         return res
     methods = ["sorted", "pairwise"] if cfg.neighbours == "both" else [cfg.neighbours]
-    batches = [cfg.batch] if cfg.batch else ([256] if cfg.json else [1, 16, 256, 1024])
-    rows = [
-        sim_throughput(cfg.vehicles, b, cfg.steps, m, cfg.repeats, cfg.devices)
-        for b in batches
-        for m in methods
-    ]
+    batches = [cfg.batch] if cfg.batch is not None else ([256] if cfg.json else [1, 16, 256, 1024])
+    rows, configs = [], [(b, m) for b in batches for m in methods]
+    for i, (b, m) in enumerate(configs):
+        rows.append(sim_throughput(cfg.vehicles, b, cfg.steps, m, cfg.repeats, cfg.devices))
+        _progress(i, len(configs), f"batch {b}, {m}", rows[-1]["env_steps_per_s"])
     if cfg.json and len(rows) > 1:
         out = dict(rows[0])
         out["compare"] = rows
@@ -258,6 +262,12 @@ def run_sim_bench(cfg: SimBench) -> dict | list:
     cols = ["batch", "neighbours", "env_steps_per_s", "sim_seconds_per_s", "devices_used"]
     _emit(rows, cfg.json, cols + ["peak_rss_mb"])
     return rows[0] if cfg.json else rows
+
+
+def _progress(i: int, n: int, what: str, rate: float) -> None:
+    """A line per measured configuration, on stderr (stdout: the table, or one JSON
+    object): a table takes minutes, compilation included."""
+    print(f"bench sim: {i + 1}/{n} {what}: {rate:,.0f} steps/s", file=sys.stderr, flush=True)
 
 
 def _emit(rows, as_json: bool, cols):
