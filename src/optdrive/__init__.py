@@ -10,6 +10,26 @@ __version__ = "0.1.0"
 __all__ = ["Env", "EnvParams", "SimConfig", "SimState", "load_pretrained", "make", "__version__"]
 
 
+SUBPACKAGES = (
+    "agents", "bench", "cli", "experiments", "gym", "gym_vector", "options", "rollout",
+    "runtime", "sim", "train", "viz",
+)  # fmt: skip
+
+
+def __getattr__(name: str):
+    """`optdrive.train` (and the other subpackages) after a bare `import optdrive`, imported
+    on first use (PEP 562): importing them all here would load the whole stack."""
+    if name in SUBPACKAGES:
+        import importlib
+
+        return importlib.import_module(f"optdrive.{name}")
+    raise AttributeError(f"module 'optdrive' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(SUBPACKAGES))
+
+
 def load_pretrained(name: str):
     """The trained policy of setup `name` shipped with the package, as a one-seed
     `optdrive.train.TrainedRun` (see optdrive.train.pretrained)."""
