@@ -157,7 +157,13 @@ class InlineExecutor:
         pass
 
 
-def check_executor(name: str, address: str | None = None) -> None:
+def check_workers(workers: int) -> None:
+    if workers < 0:
+        raise ValueError(f"workers={workers}: must be >= 0 (0: one per core)")
+
+
+def check_executor(name: str, address: str | None = None, workers: int = 0) -> None:
+    check_workers(workers)
     if name not in EXECUTORS:
         raise ValueError(f"executor={name!r}: must be one of {EXECUTORS}")
     if address and name != "ray":
@@ -165,7 +171,7 @@ def check_executor(name: str, address: str | None = None) -> None:
 
 
 def make_executor(name: str, address: str | None = None, workers: int = 0):
-    check_executor(name, address)
+    check_executor(name, address, workers)
     if name == "local":
         return LocalExecutor(workers)
     if name == "ray":

@@ -838,6 +838,10 @@ def _nan(x):
     return float("nan") if x is None else x
 
 
+RESULTS_KEYS = ("sweep", "training", "tests", "units", "figures")
+"""What every results.json holds (redraw refuses a file without them)."""
+
+
 def redraw(out: Path) -> dict:
     """Redraw the claims, the choices, the figures, report.md and report.html of a
     finished sweep from its results.json alone, e.g. an archive without the test traces,
@@ -852,10 +856,19 @@ def redraw(out: Path) -> dict:
     path = Path(out) / "results.json"
     if not path.exists():
         raise ValueError(f"{out}: no results.json to redraw the report from")
-    data = _nan(json.loads(path.read_text()))
-    add_option_slots(Path(out), data)
-    add_seeds(Path(out), data)
-    return _render(Path(out), data)
+    try:
+        data = _nan(json.loads(path.read_text()))
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: unreadable ({e})") from None
+    missing = [k for k in RESULTS_KEYS if k not in data] if isinstance(data, dict) else None
+    if missing is None or missing:
+        raise ValueError(f"{path}: not a reproduction's results (no {missing or 'object'})")
+    try:
+        add_option_slots(Path(out), data)
+        add_seeds(Path(out), data)
+        return _render(Path(out), data)
+    except (KeyError, TypeError) as e:  # a field missing or of the wrong type, deeper in
+        raise ValueError(f"{path}: cannot redraw from it ({type(e).__name__}: {e})") from e
 
 
 def add_seeds(out: Path, data: dict) -> bool:

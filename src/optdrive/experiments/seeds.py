@@ -435,9 +435,10 @@ def run_test_seeds(
     write out/seeds/<name>.json, skipping those already there. Returns {name: file}.
     workers: processes (0: one per core), each with single-threaded XLA like the sweep's
     units; compile_cache: a folder for JAX's persistent compilation cache (None: none)."""
-    from optdrive.experiments.executors import make_executor
+    from optdrive.experiments.executors import check_workers, make_executor
 
     out = Path(out)
+    check_workers(workers)
     if which not in WHICH:
         raise ValueError(f"which={which!r}: one of {WHICH}")
     sw = load_sweep(out)

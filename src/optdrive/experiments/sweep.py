@@ -65,7 +65,7 @@ def run_units(
     through `echo`'s stream (experiments.progress). allow_code_change: resume although
     finished units ran on other result code (experiments.provenance); refused otherwise."""
     out = Path(out)
-    check_executor(executor, address)  # before anything is written
+    check_executor(executor, address, workers)  # before anything is written
     if compile_cache == "":
         compile_cache = str(out.resolve() / ".jax_cache")
     check_sweep_file(out, sweep)

@@ -141,11 +141,25 @@ class RunWriter:
             self.bar.close()
 
 
+def finished_summary(out: Path, config: TrainConfig) -> dict | None:
+    """The summary of the run in `out` if it has trained all of `config.episodes` (its
+    summary.json and final.npz written at that episode), else None."""
+    path = Path(out) / "summary.json"
+    if not (path.exists() and (Path(out) / "final.npz").exists()):
+        return None
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # not a finished run's: training again rewrites it
+    return summary if summary.get("episodes") == config.episodes else None
+
+
 def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bool = True):
     """Train `config` into the run directory `out` (or continue it with resume=True).
 
     Every check happens before anything is written: a bad resume leaves the run as it was.
-    Returns the summary dict (also written to summary.json).
+    Returns the summary dict (also written to summary.json); a resumed run that has
+    finished all its episodes returns its summary at once (nothing is compiled or redone).
     """
     out = Path(out)
     has_run = (out / "config.json").exists()
@@ -153,13 +167,17 @@ def train_run(config: TrainConfig, out: Path, resume: bool = False, progress: bo
         raise ValueError(f"{out}: a run exists here; pass --resume to continue it")
     if resume and not has_run:
         raise ValueError(f"{out}: nothing to resume (no config.json)")
-    trainer = make_train(config)
-    key = jax.random.PRNGKey(config.seed)
-    state, start, wall0, meta = None, 0, 0.0, None
     if resume:
         diff = config_diff(load_run_config(out).protocol_dict(), config.protocol_dict())
         if diff:
             raise ValueError(f"{out}: config differs from the run's in " + "; ".join(diff))
+        done = finished_summary(out, config)
+        if done is not None:
+            return done
+    trainer = make_train(config)
+    key = jax.random.PRNGKey(config.seed)
+    state, start, wall0, meta = None, 0, 0.0, None
+    if resume:
         if (out / incremental.CHECKPOINT).exists():
             state, meta = incremental.load(out, trainer.state_shape(key))
             start, wall0 = int(state.episode), float(meta.get("wall_s", 0.0))

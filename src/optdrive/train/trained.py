@@ -80,6 +80,13 @@ class TrainedRun:
         cfg = load_run_config(path)
         trainer = Trainer(cfg)
         file, seed = _params_file(path, which)
+        if not file.exists() and which.isdigit():
+            names = [f.stem[2:] for f in (path / "params").glob("ep*.npz")]
+            have = sorted(int(n) for n in names if n.isdigit())
+            raise ValueError(
+                f"which={which!r}: no parameters of episode {int(which)} in {path}; it has "
+                f"'final', 'best' and the evaluated episodes {have or 'none'}"
+            )
         if not file.exists():
             raise ValueError(f"{file}: missing (is the run finished / was that episode evaluated?)")
         template = trainer.state_shape(jax.random.PRNGKey(cfg.seed)).seeds.learner
