@@ -27,6 +27,96 @@ def test_bad_input_is_one_clear_error(tmp_path, capsys):
     assert e.value.code == 2 and "steps=0" in capsys.readouterr().err
 
 
+def test_help_lists_every_command_with_what_it_does(capsys):
+    from optdrive.cli import COMMANDS
+
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0
+    for name, what in COMMANDS.items():
+        assert any(line.split()[:1] == [name] and what in line for line in out.splitlines())
+    with pytest.raises(SystemExit) as e:
+        main([])  # a usage error: the same list, on stderr
+    assert e.value.code == 2 and "export-pretrained" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd", ["reproduce", "report", "test-seeds", "ablate", "train",
+                                 "evaluate", "render", "archive", "export-pretrained"])  # fmt: skip
+def test_every_listed_command_has_its_help(cmd, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--help"])
+    assert e.value.code == 0 and f"optdrive {cmd}" in capsys.readouterr().out
+
+
+def test_bench_help_lists_the_benches_and_exits_0(capsys):
+    from optdrive.cli import BENCHES
+
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and all(f"  {b}" in out for b in BENCHES), out
+    for argv, says in ((["bench"], "usage: optdrive bench"), (["bench", "gpu"], "'gpu'")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_export_pretrained_needs_a_destination_or_into_package(tmp_path, capsys):
+    """Without --dest it once replaced the policies shipped in the package."""
+    from optdrive.train.pretrained import PRETRAINED_DIR
+
+    before = {p: p.stat().st_mtime_ns for p in PRETRAINED_DIR.rglob("*")}
+    for extra, says in (([], "dest: give --dest DIR, or --into-package"),
+                        (["--dest", str(PRETRAINED_DIR)], "add --into-package")):  # fmt: skip
+        with pytest.raises(SystemExit) as e:
+            main(["export-pretrained", "--sweep", str(tmp_path / "none"), *extra])
+        assert e.value.code == 2 and says in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in PRETRAINED_DIR.rglob("*")} == before
+    # given a folder, the next thing checked is the sweep
+    with pytest.raises(SystemExit) as e:
+        main(["export-pretrained", "--sweep", str(tmp_path / "none"), "--dest", str(tmp_path)])
+    assert e.value.code == 2 and "sweep.json missing" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text", ["{", "[]", '{"sweep": {}}'], ids=["cut", "list", "partial"])
+def test_report_on_a_broken_results_json_names_the_file(tmp_path, capsys, text):
+    (tmp_path / "results.json").write_text(text)
+    with pytest.raises(SystemExit) as e:
+        main(["report", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and f"{tmp_path / 'results.json'}: " in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_render_refuses_an_unknown_video_suffix_before_simulating(tmp_path, capsys, monkeypatch):
+    import optdrive.sim.env
+
+    def no_env(*a, **kw):
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(optdrive.sim.env, "Env", no_env)
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--out", str(tmp_path / "x.txt")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "out: " in err and "'.txt'" in err, err
+
+
+@pytest.mark.parametrize("cmd", ["evaluate", "render"])
+def test_which_with_a_shipped_policy_is_refused(cmd, capsys):
+    """A shipped policy is one policy: --which 999 was silently ignored."""
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--pretrained", "hybrid", "--which", "999"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "which='999'" in err and "which='best'" in err, err
+
+
+def test_test_seeds_refuses_negative_workers_first(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["test-seeds", str(tmp_path / "none"), "--workers", "-1"])
+    assert e.value.code == 2 and "workers=-1" in capsys.readouterr().err
+
+
 @pytest.mark.slow  # a process of its own (30 s)
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
 def test_bench_sim_splits_the_batch_over_the_cores():
@@ -89,6 +179,11 @@ def test_train_evaluate_render_a_run(tmp_path, capsys):
     main(["render", "--run", str(out), "--steps", "15", "--out", str(gif), "--json"])
     metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert gif.stat().st_size > 1000 and metrics["steps"] == 15
+    # an episode that was not evaluated: refused, naming those that were
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", str(out), "--which", "999"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "which='999'" in err and "[0, 1, 2, 3]" in err, err
 
 
 def test_train_bad_input_names_the_field(tmp_path, capsys):
@@ -108,6 +203,7 @@ def test_train_bad_input_names_the_field(tmp_path, capsys):
         (["--address", "auto"], "only --executor ray takes an address"),
         (["--test-densities", "-1"], "test_densities"),
         (["--episodes", "0"], "episodes=0"),
+        (["--workers", "-1"], "workers=-1"),
     ],
 )
 def test_reproduce_bad_input_names_the_field_and_writes_nothing(tmp_path, capsys, args, message):
@@ -142,3 +238,27 @@ def test_ctrl_c_stops_training_with_one_line_and_the_resume_command(tmp_path, ca
     done = max(int(r["episode"]) for r in read_csv(out / "episodes.csv"))
     main(["train", "--out", str(out), "--resume", "--episodes", str(done + 1), "--no-progress"])
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == done + 1
+
+
+def test_resuming_a_finished_run_returns_its_summary_at_once(tmp_path, monkeypatch, capsys):
+    """Nothing compiled, nothing redone (it compiled and evaluated for 35 s), and the
+    command says so; more --episodes would train on."""
+    import optdrive.train.run as run_mod
+    from tests.train.conftest import tiny
+
+    cfg = tiny("options", episodes=2)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text(cfg.to_json())
+    (out / "final.npz").write_bytes(b"")
+    (out / "summary.json").write_text(json.dumps({"episodes": 2, "setup": "options"}))
+
+    def no_training(*a, **kw):
+        raise AssertionError("compiled a finished run")
+
+    monkeypatch.setattr(run_mod, "make_train", no_training)
+    main(["train", "--out", str(out), "--resume"])
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["episodes"] == 2
+    assert "has finished its 2 episodes" in captured.err
+    assert run_mod.finished_summary(out, cfg.replace(episodes=3)) is None  # would train on

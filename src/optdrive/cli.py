@@ -56,22 +56,29 @@ class Render:
     pretrained: str | None = None
     """Render the trained policy of this setup shipped with the package (instead of
     --run; `optdrive.load_pretrained`)."""
-    which: str = "best"
-    """With --run: 'best' (the paper's selection rule), 'final' (seed 0 of the final
-    parameters) or an evaluated episode number (seed 0)."""
+    which: str | None = None
+    """With --run: 'best' (the paper's selection rule; the default), 'final' (seed 0 of the
+    final parameters) or an evaluated episode number (seed 0)."""
 
 
-def _trained(run_dir: Path | None, pretrained: str | None, which: str):
-    """(TrainedRun, its name) of --run DIR (with --which) or --pretrained SETUP (one of them)."""
+def _trained(run_dir: Path | None, pretrained: str | None, which: str | None, default: str):
+    """(TrainedRun, its name, which) of --run DIR (with --which, `default` if not given) or
+    --pretrained SETUP (one of them)."""
     if (run_dir is None) == (pretrained is None):
         raise ValueError("run / pretrained: give exactly one of a run directory and --pretrained")
     if pretrained is not None:
         from optdrive.train.pretrained import load_pretrained
 
-        return load_pretrained(pretrained), f"pretrained {pretrained}"
+        if which is not None:  # else silently ignored: a shipped policy is one policy
+            raise ValueError(
+                f"which={which!r}: a shipped policy is one, its sweep's selected seed and "
+                "evaluation (which='best'); --which is for a run directory"
+            )
+        return load_pretrained(pretrained), f"pretrained {pretrained}", "best"
     from optdrive.train.trained import TrainedRun
 
-    return TrainedRun.load(run_dir, which), f"{run_dir} ({which})"
+    which = default if which is None else which
+    return TrainedRun.load(run_dir, which), f"{run_dir} ({which})", which
 
 
 def render(cmd: Render) -> dict:
@@ -84,11 +91,16 @@ def render(cmd: Render) -> dict:
     from optdrive.sim import SimConfig
     from optdrive.sim.env import Env
     from optdrive.viz import render_rollout
+    from optdrive.viz.video import check_video_path
 
     if cmd.steps < 1:
         raise ValueError(f"steps={cmd.steps}: must be >= 1")
+    try:  # before the rollout, which takes a while
+        check_video_path(cmd.out)
+    except (ValueError, ImportError) as e:
+        raise ValueError(f"out: {e}") from None
     if cmd.run is not None or cmd.pretrained is not None:
-        run, name = _trained(cmd.run, cmd.pretrained, cmd.which)
+        run, name, _ = _trained(cmd.run, cmd.pretrained, cmd.which, "best")
         he, policy, pparams = run.env(cmd.scenario), run.policy, run.seed_params(0)
     else:
         sim = SimConfig(n_vehicles=cmd.vehicles, road=cmd.road, scenario=cmd.scenario)
@@ -146,7 +158,7 @@ def _out_arg(argv: list[str]) -> Path | None:
 
 
 def train(argv: list[str]) -> dict:
-    from optdrive.train.run import load_run_config, train_run
+    from optdrive.train.run import finished_summary, load_run_config, train_run
 
     default = Train()
     if "--resume" in argv:
@@ -155,7 +167,16 @@ def train(argv: list[str]) -> dict:
     cmd = tyro.cli(
         tyro.conf.OmitArgPrefixes[Train], args=argv, default=default, prog="optdrive train"
     )
+    done = cmd.resume and finished_summary(cmd.out, cmd.config) is not None
+    # a finished run returns its summary at once (not compiled, no evaluation redone)
     summary = train_run(cmd.config, cmd.out, resume=cmd.resume, progress=cmd.progress)
+    if done:
+        n = cmd.config.episodes
+        print(
+            f"optdrive train: {cmd.out} has finished its {n} episodes; nothing to resume "
+            f"(--episodes N, above {n}, trains on)",
+            file=sys.stderr,
+        )
     print(json.dumps(summary))
     return summary
 
@@ -173,9 +194,9 @@ class Evaluate:
     """'random' traffic, 'overtaking' (one slower vehicle ahead) or 'cut_in'."""
     density: float | None = None
     """Traffic density (vehicles / km / lane); default: the training range."""
-    which: str = "final"
-    """'final' (every seed's final parameters), 'best' (the selected policy) or an
-    evaluated episode number."""
+    which: str | None = None
+    """With a run directory: 'final' (every seed's final parameters; the default), 'best'
+    (the selected policy) or an evaluated episode number."""
     policy: str = "greedy"
     """'greedy' (the learned master) or 'random' (uniform over the open choices)."""
     episodes: int = 10
@@ -194,7 +215,7 @@ def evaluate(cmd: Evaluate) -> dict:
     if cmd.episodes < 1 or cmd.steps < 0:
         bad = "episodes" if cmd.episodes < 1 else "steps"
         raise ValueError(f"{bad}={getattr(cmd, bad)}: must be >= {1 if bad == 'episodes' else 0}")
-    run, name = _trained(cmd.run, cmd.pretrained, cmd.which)
+    run, name, which = _trained(cmd.run, cmd.pretrained, cmd.which, "final")
     cfg, seeds = run.config, run.seeds
     m = run.evaluate(
         cmd.scenario, cmd.density, cmd.episodes, cmd.steps or None, cmd.policy, cmd.seed
@@ -204,7 +225,7 @@ def evaluate(cmd: Evaluate) -> dict:
     out = {
         "run": name,
         "setup": cfg.setup,
-        "which": cmd.which,
+        "which": which,
         "policy": cmd.policy,
         "scenario": cmd.scenario,
         "density": cmd.density,
@@ -224,7 +245,12 @@ def evaluate(cmd: Evaluate) -> dict:
     return out
 
 
-BENCHES = ("sim", "safety", "train", "checkpoint")
+BENCHES = {
+    "sim": "simulator throughput: env-steps/s after compilation (or through Gymnasium)",
+    "safety": "random masters and IDM/MOBIL across roads, traffic and densities: collisions",
+    "train": "seed-steps/s of the training program of each setup, after compilation",
+    "checkpoint": "time and size of a training checkpoint, whole against incremental",
+}
 
 
 @dataclass
@@ -383,8 +409,12 @@ def _bench(argv: list[str]) -> None:
         "train": (TrainBench, run_train_bench),
         "checkpoint": (CheckpointBench, run_checkpoint_bench),
     }
-    if not argv or argv[0] not in benches:
-        print(f"usage: optdrive bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_listing("optdrive bench", BENCHES), file=sys.stdout if argv else sys.stderr)
+        raise SystemExit(0 if argv else 2)
+    if argv[0] not in benches:
+        print(f"optdrive bench: unknown bench {argv[0]!r}; choose from {list(BENCHES)}",
+              file=sys.stderr)  # fmt: skip
         raise SystemExit(2)
     cls, run = benches[argv[0]]
     run(tyro.cli(cls, args=argv[1:], prog=f"optdrive bench {argv[0]}"))
@@ -416,17 +446,32 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
     return f"optdrive {cmd}: interrupted"
 
 
-COMMANDS = (
-    "reproduce", "report", "test-seeds", "ablate", "train", "evaluate", "render", "bench",
-    "archive", "export-pretrained",
-)  # fmt: skip
+COMMANDS = {
+    "reproduce": "the paper's protocol: train the four setups, test them, write the report",
+    "report": "redraw a finished reproduction's claims and report from its results.json",
+    "test-seeds": "test every seed of a finished reproduction on its test episodes",
+    "ablate": "the whole protocol under each variant of a named ablation",
+    "train": "train one setup (R seeds) into a run directory; --resume continues it",
+    "evaluate": "evaluate a trained run or a shipped policy on a scenario",
+    "render": "roll out a driver and write a GIF or MP4 of it",
+    "bench": "benchmarks: " + ", ".join(BENCHES) + " (optdrive bench --help)",
+    "archive": "copy a sweep folder without what only training needs",
+    "export-pretrained": "write a finished reproduction's selected policies to a folder",
+}
+
+
+def _listing(prog: str, entries: dict[str, str]) -> str:
+    """Usage, then a line per command (or bench) with what it does."""
+    width = max(map(len, entries))
+    lines = [f"usage: {prog} {{{','.join(entries)}}} [options]   ({prog} NAME --help)", ""]
+    return "\n".join(lines + [f"  {name:<{width}}  {what}" for name, what in entries.items()])
 
 
 def main(argv: list[str] | None = None) -> None:
     program = argv is None  # the `optdrive` program itself, not a caller in Python
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print(f"usage: optdrive {{{','.join(COMMANDS)}}} [options]   (optdrive CMD --help)")
+        print(_listing("optdrive", COMMANDS), file=sys.stdout if argv else sys.stderr)
         raise SystemExit(0 if argv else 2)
     cmd, rest = argv[0], argv[1:]
     with Interrupt(_interrupted(cmd, rest)) as interrupt:
@@ -472,7 +517,7 @@ def _run(cmd: str, rest: list[str]) -> None:
 
         archive.main(tyro.cli(archive.Archive, args=rest, prog="optdrive archive"))
     else:
-        print(f"optdrive: unknown command {cmd!r}; choose from {sorted(COMMANDS)}", file=sys.stderr)
+        print(f"optdrive: unknown command {cmd!r}; choose from {list(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)
 
 

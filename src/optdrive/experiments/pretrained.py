@@ -1,6 +1,7 @@
 """Ship a finished reproduction's selected policies with the package.
 
-    optdrive export-pretrained --sweep runs/paper        # -> src/optdrive/pretrained/
+    optdrive export-pretrained --sweep runs/paper --into-package   # -> optdrive/pretrained/
+    optdrive export-pretrained --sweep runs/paper --dest DIR       # -> DIR/<setup>/
 
 For every setup of the sweep: the seed and evaluation the paper's selection rule picked
 (`units.select`, the one its tests used) become `optdrive/pretrained/<setup>/` (see
@@ -18,10 +19,32 @@ from optdrive.experiments.units import Unit, finished, load_sweep, selected_run
 from optdrive.train.pretrained import PRETRAINED_DIR, export
 
 
-def export_sweep(out: Path, dest: Path | None = None, setups=None) -> dict:
+def check_dest(dest: Path | None, into_package: bool) -> Path:
+    """The folder to export to: `dest`, or the package's own with into_package (the
+    policies every user of this install gets: replaced only when asked for by name)."""
+    if into_package:
+        if dest is not None and Path(dest).resolve() != PRETRAINED_DIR.resolve():
+            raise ValueError(f"dest={dest}: --into-package writes {PRETRAINED_DIR}; give one")
+        return PRETRAINED_DIR
+    if dest is None:
+        raise ValueError(
+            "dest: give --dest DIR, or --into-package to replace the policies shipped in "
+            f"{PRETRAINED_DIR}"
+        )
+    if Path(dest).resolve() == PRETRAINED_DIR.resolve():
+        raise ValueError(
+            f"dest={dest}: the package's shipped policies; add --into-package to replace them"
+        )
+    return Path(dest)
+
+
+def export_sweep(
+    out: Path, dest: Path | None = None, setups=None, into_package: bool = False
+) -> dict:
     """Export the selected policy of each of `setups` (default: all the sweep's) from the
-    finished sweep in `out` to `dest`/<setup>. Returns {setup: meta}."""
-    out, dest = Path(out), PRETRAINED_DIR if dest is None else Path(dest)
+    finished sweep in `out` to `dest`/<setup> (into_package: the package's own folder,
+    which is refused otherwise). Returns {setup: meta}."""
+    out, dest = Path(out), check_dest(dest, into_package)
     sw = load_sweep(out)
     setups = list(setups or sw.setups)
     unknown = [s for s in setups if s not in sw.setups]
@@ -53,14 +76,16 @@ class ExportPretrained:
 
     sweep: Path
     """A finished `optdrive reproduce` output folder."""
-    dest: Path = PRETRAINED_DIR
-    """Where the policies go (default: the package's own folder)."""
+    dest: Path | None = None
+    """Where the policies go (DEST/<setup>/); or --into-package."""
+    into_package: bool = False
+    """Replace the policies shipped in the package's own folder (optdrive/pretrained/)."""
     setups: tuple[str, ...] = ()
     """Setups to export (default: all the sweep's)."""
 
 
 def main(cmd: ExportPretrained) -> dict:
-    metas = export_sweep(cmd.sweep, cmd.dest, cmd.setups or None)
+    metas = export_sweep(cmd.sweep, cmd.dest, cmd.setups or None, cmd.into_package)
     for s, m in metas.items():
         sc = m["scores"]
         print(
