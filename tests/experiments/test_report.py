@@ -134,3 +134,76 @@ def test_the_ema_figure_states_its_lag():
     t = {"env_steps": [0, 50_000, 100_000, 150_000]}
     assert R.ema_lag(t) == pytest.approx((9.0, 450_000.0))
     assert "= 9 evaluations (4.5e5 environment steps here)" in R.ema_title({"hybrid": t})
+
+
+def test_the_report_tables_reward_per_density_against_idm_and_explains_the_training_table(
+    tmp_path,
+):
+    data = json.loads(QUICK.read_text())
+    (tmp_path / "results.json").write_text(json.dumps(data))
+    redraw(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    te = data["tests"]
+    dens = te["idm"]["density"]["densities"]
+    ref = te["idm"]["density"]["reward_mean"]["mean"]
+    lo, hi, _ = C.training_range(data)
+    assert (
+        lo is not None
+        and "| policy | " + " | ".join(f"{d:g}{'*' if lo <= d <= hi else ''}" for d in dens) in md
+    )
+    for p in data["training"]:
+        m = te[p]["density"]["reward_mean"]["mean"]
+        cells = [f"{R._fmt(a)} ({a - b:+.3f})" for a, b in zip(m, ref, strict=True)]
+        assert f"| {p} | " + " | ".join(cells) + " |" in md, p
+    assert "| IDM/MOBIL | " + " | ".join(R._fmt(r) for r in ref) + " |" in md
+    assert "learned (greedy) and random master: the mean reward per step" in md
+
+
+def test_the_report_says_in_words_which_policy_did_not_overtake(tmp_path):
+    data = json.loads(QUICK.read_text())
+    n = data["sweep"]["test_episodes"]
+    said = f"made no lane change in any of the {n} overtaking episodes"
+
+    def report_with(lane_changes: dict) -> str:
+        for p, x in lane_changes.items():
+            data["tests"][p]["overtaking"]["metrics"]["lane_changes"]["mean"] = x
+        (tmp_path / "results.json").write_text(json.dumps(data))
+        redraw(tmp_path)
+        return (tmp_path / "report.md").read_text()
+
+    # as measured: two of the quick run's policies stayed behind the slower vehicle
+    lc = {p: t["overtaking"]["metrics"]["lane_changes"]["mean"] for p, t in data["tests"].items()}
+    stayed = {p for p, x in lc.items() if x == 0}
+    assert stayed == {"combined", "hybrid"}
+    assert f"combined and hybrid {said}: they did not overtake" in report_with({})
+    assert f"options {said}: it did not overtake" in report_with(
+        {"options": 0.0, "combined": 1.0, "hybrid": 2.0}
+    )
+    assert said not in report_with({"options": 0.5})
+
+
+def test_density_bands_are_the_episodes_quartiles_else_the_seeds_range_and_say_so():
+    assert R.quartiles([[0.0, 1.0, 2.0, 3.0, 4.0], [np.nan, 1.0]]) == {
+        "q25": [1.0, 1.0],
+        "q75": [3.0, 1.0],
+    }
+    series = {"mean": [0.5, 0.4], "min": [0.0, 0.0], "max": [1.0, 1.0]}
+    tests = {
+        "options": {"density": {"densities": [1.0, 2.0], "right_lane_share": dict(series)}},
+        "hybrid": {"density": {"densities": [1.0, 2.0], "right_lane_share": dict(series)}},
+        "idm": {"density": {"densities": [1.0, 2.0], "right_lane_share": dict(series)}},
+    }
+    tests["options"]["density"]["right_lane_share"] |= {"q25": [0.3, 0.2], "q75": [0.6, 0.5]}
+    seeds = {"hybrid": {"seeds": [{"density": {"right_lane_share": v}} for v in
+                                  ([0.45, 0.3], [0.55, 0.35], [0.5, 0.5])]}}  # fmt: skip
+    bands = R.density_bands(tests, seeds)
+    opt, hyb = bands["options"]["series"]["right_lane_share"], bands["hybrid"]["series"]
+    assert (opt["lo"], opt["hi"]) == ([0.3, 0.2], [0.6, 0.5])  # not the 0..1 of min..max
+    assert hyb["right_lane_share"] == {"mean": [0.5, 0.4], "lo": [0.45, 0.3], "hi": [0.55, 0.5]}
+    assert "lo" not in bands["idm"]["series"]["right_lane_share"]
+    kinds = {p: b["kind"] for p, b in bands.items()}
+    assert kinds == {"options": "episodes", "hybrid": "seeds", "idm": "none"}
+    text = R._band_caption({"bands": kinds}, seeds)
+    assert "interquartile range of the test episodes" in text and "for options" in text
+    assert "for hybrid the band spans the lowest to the highest of the 3 seeds' means" in text
+    assert "no band for IDM/MOBIL" in text

@@ -133,6 +133,23 @@ def slot_shares(test: dict) -> dict:
     return out | {POOLED_SLOT: {OPTION_NAMES[o]: pooled[OPTION_NAMES[o]] for o in sorted(both)}}
 
 
+BAND = ("q25", "q75")
+"""The density figures' bands: the interquartile range of the test episodes at each density
+(their lowest to highest spans 0 to 1 for a share where one episode keeps right and
+another does not)."""
+
+
+def quartiles(per_density) -> dict:
+    """{'q25': [D], 'q75': [D]}: the quartiles of each density's values (NaN ignored)."""
+    out = {q: [] for q in BAND}
+    for values in per_density:
+        x = np.asarray([np.nan if v is None else v for v in np.ravel(values)], np.float64)
+        x = x[np.isfinite(x)]
+        for q, pct in zip(BAND, (25, 75), strict=True):
+            out[q].append(float(np.percentile(x, pct)) if x.size else float("nan"))
+    return out
+
+
 def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     import jax
 
@@ -150,13 +167,14 @@ def test_data(out: Path, sw: Sweep, name: str, result: dict) -> dict:
     for k in (*M.EPISODE_METRICS, *M.COSTS):
         density[k] = {
             s: [M.summary(per[k][i])[s] for i in range(n_dens)] for s in ("mean", "min", "max")
-        }
+        } | quartiles([per[k][i] for i in range(n_dens)])
     per_density = [
         M.lane_change_stats(jax.tree_util.tree_map(lambda x, i=i: x[i], dens), road, dt)
         for i in range(n_dens)
     ]
     lct = [M.summary(x["times"]) for x in per_density]
     density["lane_change_time"] = {s: [x[s] for x in lct] for s in ("mean", "min", "max")}
+    density["lane_change_time"] |= quartiles([x["times"] for x in per_density])
     lc_o = M.lane_change_stats(over, road, dt)
     times = [t for x in (*per_density, lc_o) for t in x["times"]]
     shoots = [o for x in (*per_density, lc_o) for o in x["overshoots"]]
@@ -302,15 +320,19 @@ def figures(out: Path, data: dict) -> dict:
         "overtaking",
         plots.overtaking({p: t["overtaking"] for p, t in te.items()}, fig / "overtaking.png"),
     )
+    bands = density_bands(te, data.get("seeds") or {})
     add(
         "density",
         plots.against_density(
-            {p: t["density"] for p, t in te.items()},
+            {p: b["series"] for p, b in bands.items()},
             _density_panels(te),
             fig / "density.png",
             span,
+            band=("lo", "hi"),
+            band_label=_band_legend(bands),
         ),
     )
+    made["density"]["bands"] = {p: b["kind"] for p, b in bands.items()}
     act = {p: slot_shares(t) for p, t in te.items() if t.get("option_activity")}
     if act:
         add(
@@ -325,15 +347,19 @@ def figures(out: Path, data: dict) -> dict:
                 {p: t["overtaking"] for p, t in sh.items()}, fig / "shipped_overtaking.png"
             ),
         )
+        bands = density_bands(sh, {})
         add(
             "shipped_density",
             plots.against_density(
-                {p: t["density"] for p, t in sh.items()},
+                {p: b["series"] for p, b in bands.items()},
                 _density_panels(sh),
                 fig / "shipped_density.png",
                 span,
+                band=("lo", "hi"),
+                band_label=_band_legend(bands),
             ),
         )
+        made["shipped_density"]["bands"] = {p: b["kind"] for p, b in bands.items()}
     add(
         "training_time",
         plots.bars(
@@ -343,6 +369,71 @@ def figures(out: Path, data: dict) -> dict:
         ),
     )
     return made
+
+
+def _band_legend(bands: dict) -> str:
+    kinds = {b["kind"] for b in bands.values()} - {"none"}
+    if kinds == {"episodes"}:
+        return "interquartile range of the test episodes"
+    if kinds == {"seeds"}:
+        return "lowest to highest seed's mean (reward, right lane, centre offset)"
+    return "interquartile range of the episodes, or the seeds' range (see the caption)"
+
+
+SEED_BAND_METRICS = ("reward_mean", "right_lane_share", "centre_offset")
+"""The density metrics `optdrive test-seeds` keeps per seed (its summary in results.json)."""
+
+
+def density_bands(tests: dict, seeds: dict) -> dict:
+    """{policy: {"series": {metric: {"mean", "lo", "hi"}} (the density figure's lines and
+    bands), "kind": "episodes" | "seeds" | "none"}}: the interquartile range of the test
+    episodes where results.json has it (BAND); else, for a setup with every seed tested
+    (`seeds`), the lowest to highest of its seeds' means over the same episodes (for
+    SEED_BAND_METRICS); else no band."""
+    out = {}
+    for p, t in tests.items():
+        dens = t["density"]
+        series = {"densities": dens["densities"]}
+        per_seed = (seeds.get(p) or {}).get("seeds") or []
+        kind = "none"
+        for k, v in dens.items():
+            if not isinstance(v, dict) or "mean" not in v:
+                continue
+            series[k] = {"mean": v["mean"]}
+            if BAND[0] in v:
+                series[k] |= {"lo": v[BAND[0]], "hi": v[BAND[1]]}
+                kind = "episodes"
+            elif per_seed and k in SEED_BAND_METRICS:
+                means = np.asarray([x["density"][k] for x in per_seed], np.float64)  # (S, D)
+                series[k] |= {"lo": means.min(0).tolist(), "hi": means.max(0).tolist()}
+                kind = "seeds" if kind == "none" else kind
+        out[p] = {"series": series, "kind": kind}
+    return out
+
+
+def _band_caption(fig: dict | None, seeds: dict) -> str:
+    """What a density figure's bands are: per policy, as `density_bands` drew them."""
+    kinds = (fig or {}).get("bands") or {}
+    by = {k: [("IDM/MOBIL" if p == IDM else p) for p, x in kinds.items() if x == k]
+          for k in ("episodes", "seeds", "none")}  # fmt: skip
+    parts = []
+    if by["episodes"]:
+        parts.append(
+            "bands the interquartile range of the test episodes (25th to 75th percentile at "
+            "each density)" + ("" if len(by["episodes"]) == len(kinds) else
+                                f" for {', '.join(by['episodes'])}")
+        )  # fmt: skip
+    if by["seeds"]:
+        n = {len((seeds.get(p) or {}).get("seeds") or []) for p in kinds if kinds[p] == "seeds"}
+        parts.append(
+            f"for {', '.join(by['seeds'])} the band spans the lowest to the highest of the "
+            f"{'/'.join(map(str, sorted(n)))} seeds' means over the same test episodes "
+            "(`optdrive test-seeds`; reward, right-lane share and lane-centre offset only: "
+            "this results.json holds no per-episode quartiles)"
+        )
+    if by["none"]:
+        parts.append(f"no band for {', '.join(by['none'])} (no per-episode quartiles kept)")
+    return "lines are the means over the test episodes; " + "; ".join(parts)
 
 
 def _fmt(x) -> str:
@@ -428,6 +519,56 @@ TEST_HEAD = [
     "speed change during lane changes",
     "test collisions",
 ]
+
+
+TRAINING_NOTE = (
+    "selection reward: the evaluation the selection rule picked; learned (greedy) and "
+    "random master: the mean reward per step of the selected policy, and of a master that "
+    "picks uniformly among the same open choices (continuous: a uniform action within the "
+    "safety bounds), on the training traffic over the same {e} episodes: what learning "
+    "added over chance under the same safety layer."
+)
+DENSITY_REWARD_NOTE = (
+    "Mean test reward per step at each density (vehicles / km / lane; * inside the "
+    "training densities), and in brackets its difference from IDM/MOBIL's on the same "
+    "episodes (positive: above IDM/MOBIL)."
+)
+
+
+def _density_reward_table(data: dict) -> tuple[list, list]:
+    """(head, rows) of the mean test reward per density, each policy beside IDM/MOBIL."""
+    te = data["tests"]
+    dens = te[IDM]["density"]["densities"]
+    lo, hi, _ = training_range(data)
+    inside = [lo is not None and hi is not None and lo <= d <= hi for d in dens]
+    head = ["policy", *(f"{d:g}{'*' if i else ''}" for d, i in zip(dens, inside, strict=True))]
+    ref = te[IDM]["density"]["reward_mean"]["mean"]
+    rows = []
+    for p, t in te.items():
+        means = t["density"]["reward_mean"]["mean"]
+        if p == IDM:
+            rows.append(["IDM/MOBIL", *(_fmt(m) for m in means)])
+            continue
+        rows.append([p, *(f"{_fmt(m)} ({m - r:+.3f})" for m, r in zip(means, ref, strict=True))])
+    return head, rows
+
+
+def _no_overtaking(data: dict) -> str:
+    """A sentence naming the policies that made no lane change on the overtaking
+    benchmark (so did not pass the slower vehicle); '' when every one did."""
+    none = [
+        "IDM/MOBIL" if p == IDM else p
+        for p, t in data["tests"].items()
+        if t["overtaking"]["metrics"]["lane_changes"]["mean"] == 0
+    ]
+    if not none:
+        return ""
+    n = data["sweep"]["test_episodes"]
+    who = none[0] if len(none) == 1 else ", ".join(none[:-1]) + " and " + none[-1]
+    return (
+        f"{who} made no lane change in any of the {n} overtaking episodes: "
+        f"{'they' if len(none) > 1 else 'it'} did not overtake the slower vehicle ahead."
+    )
 
 
 PHASES = ("first_episode", "episodes", "evaluations", "checkpoints", "eval_params", "other")
@@ -661,6 +802,7 @@ def blocks(data: dict) -> list:
         ("table", ["choice", "the paper", "ours", "why", "decided", "run"], choice_rows),
         ("h", 2, "Training"),
         ("table", TRAINING_HEAD, _training_rows(tr)),
+        ("p", TRAINING_NOTE.format(e=data["sweep"]["test_episodes"])),
         (
             "img",
             "figures/training_raw.png",
@@ -681,16 +823,20 @@ def blocks(data: dict) -> list:
         ),
         ("img", "figures/training_time.png", "training time per setup"),
         ("h", 2, "Overtaking benchmark"),
+        *(("p", x) for x in [_no_overtaking(data)] if x),
         ("img", "figures/overtaking.png", "lateral position and speed while overtaking"),
         *gifs,
         ("h", 2, "Tests across traffic densities"),
         (
             "img",
             "figures/density.png",
-            "test metrics against density: lines are the means over the test episodes, "
-            f"bands span the lowest to the highest episode; {span}; the last panel shows "
-            "the option setups' lane-change times on a scale of their own",
+            "test metrics against density: "
+            f"{_band_caption(data['figures'].get('density'), data.get('seeds') or {})}; "
+            f"{span}; the last panel shows the option setups' lane-change times on a scale "
+            "of their own",
         ),
+        ("p", DENSITY_REWARD_NOTE),
+        ("table", *_density_reward_table(data)),
         ("table", TEST_HEAD, _test_rows(te)),
     ]
     if "option_activity" in data["figures"]:
@@ -721,8 +867,8 @@ def blocks(data: dict) -> list:
             (
                 "img",
                 "figures/shipped_density.png",
-                "the shipped policies and the IDM/MOBIL ego across densities (means over the "
-                f"test episodes, bands from the lowest to the highest episode); {span}",
+                "the shipped policies and the IDM/MOBIL ego across densities: "
+                f"{_band_caption(data['figures'].get('shipped_density'), {})}; {span}",
             ),
             *(
                 (
@@ -866,6 +1012,7 @@ def redraw(out: Path) -> dict:
     try:
         add_option_slots(Path(out), data)
         add_seeds(Path(out), data)
+        add_quartiles(Path(out), data)
         return _render(Path(out), data)
     except (KeyError, TypeError) as e:  # a field missing or of the wrong type, deeper in
         raise ValueError(f"{path}: cannot redraw from it ({type(e).__name__}: {e})") from e
@@ -884,6 +1031,35 @@ def add_seeds(out: Path, data: dict) -> bool:
         if got:
             data["seeds"] = got
     return bool(data.get("seeds"))
+
+
+def add_quartiles(out: Path, data: dict) -> list[str]:
+    """Fill in the density quartiles (BAND) of the tests (and shipped policies' tests)
+    recorded without them, counted from the test unit's traces where `out` still has
+    them and they give the mean reward per density results.json recorded; returns the
+    policies filled in."""
+    entries = [(f"test-{p}", p, t) for p, t in data.get("tests", {}).items()]
+    shipped = data.get("shipped", {})
+    entries += [(f"test-shipped-{s}", f"shipped-{s}", t) for s, t in shipped.items()]
+    done = []
+    for unit, name, t in entries:
+        dens = t["density"]
+        if BAND[0] in dens["reward_mean"]:
+            continue
+        meta = out / "units" / f"{unit}.json"
+        traces = out / json.loads(meta.read_text())["traces"] if meta.exists() else None
+        if traces is None or not traces.exists():
+            continue
+        fresh = test_data(out, Sweep.from_dict(data["sweep"]), name, {"traces": traces})["density"]
+        if not np.allclose(
+            fresh["reward_mean"]["mean"], dens["reward_mean"]["mean"], 0, 1e-9, equal_nan=True
+        ):
+            continue  # not the traces these numbers came from
+        for k, v in dens.items():
+            if isinstance(v, dict) and k in fresh:
+                v |= {q: fresh[k][q] for q in BAND}
+        done.append(name)
+    return done
 
 
 def add_option_slots(out: Path, data: dict) -> list[str]:

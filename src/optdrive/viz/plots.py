@@ -50,11 +50,12 @@ def _lines(ax) -> dict:
     return {ln.get_label(): [float(y) for y in ln.get_ydata()] for ln in ax.get_lines()}
 
 
-def _band(ax, x, series: dict, label: str):
+def _band(ax, x, series: dict, label: str, band=("min", "max")):
     c = color(label)
     ax.plot(x, series["mean"], label=label, color=c)
-    if "min" in series and "max" in series:
-        ax.fill_between(x, series["min"], series["max"], color=c, alpha=0.2, lw=0)
+    lo, hi = band
+    if lo in series and hi in series:
+        ax.fill_between(x, series[lo], series[hi], color=c, alpha=0.2, lw=0)
 
 
 def training_curves(
@@ -105,12 +106,16 @@ TRAIN_RANGE_LABEL = "training densities"
 TRAIN_RANGE_COLOR = "#f3ebbd"  # pale yellow: apart from every policy's colour and band
 
 
-def against_density(data: dict, metrics: dict, path, train_range=None) -> dict:
-    """data: {policy: {'densities': [D], metric: {'mean','min','max': [D]}}};
+def against_density(
+    data: dict, metrics: dict, path, train_range=None, band=("min", "max"),
+    band_label: str = "lowest to highest episode",
+) -> dict:  # fmt: skip
+    """data: {policy: {'densities': [D], metric: {'mean', *band: [D]}}};
     metrics: {panel: axis label} (the panel draws the metric of that name for every
     policy) or {panel: (metric, axis label, policies)} (that metric for those policies
-    only, e.g. a scale of their own). One panel each, mean with its min-max band;
-    train_range (lo, hi): the training densities, shaded on every panel."""
+    only, e.g. a scale of their own). One panel each, the mean with the band between the
+    two keys of `band` (none where a series lacks them), which the legend calls
+    `band_label`; train_range (lo, hi): the training densities, shaded on every panel."""
     plt = _plt()
     n = len(metrics)
     cols = 2
@@ -125,7 +130,7 @@ def against_density(data: dict, metrics: dict, path, train_range=None) -> dict:
             )
         for policy, d in data.items():
             if only is None or policy in only:
-                _band(ax, d["densities"], d[metric], policy)
+                _band(ax, d["densities"], d[metric], policy, band)
         ax.set_xlabel("traffic density (vehicles / km / lane)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -139,7 +144,7 @@ def against_density(data: dict, metrics: dict, path, train_range=None) -> dict:
         loc="upper center",
         ncol=len(labels),
         fontsize=9,
-        title="line: mean over the test episodes; band: lowest to highest episode",
+        title=f"line: mean over the test episodes; band: {band_label}",
         title_fontsize=9,
     )
     _save(fig, path, rect=(0, 0, 1, 0.93))
