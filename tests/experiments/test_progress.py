@@ -145,6 +145,16 @@ def test_the_units_bar_drops_the_eta_once_training_is_done():
     view.close()
 
 
+def test_a_test_units_bar_counts_its_episodes_and_names_its_phase():
+    tty = Tty()
+    view = Display(3, 0, print, tty)
+    view.update({"test-x": Status("testing", 10, 30, phase="densities")}, None, True)
+    line = str(view.bars["test-x"])
+    assert line.startswith("test-x: 10/30 ep [") and line.endswith(", testing: densities]")
+    assert "ep/s" not in line  # a phase at a time: no rate
+    view.close()
+
+
 def test_a_new_bar_takes_a_free_line_not_a_running_units():
     """Bars on one line overwrite each other's ends (`testing]ng]`)."""
     view = Display(4, 0, print, Tty())

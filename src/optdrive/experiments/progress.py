@@ -261,7 +261,10 @@ class Display:
                 bar.total = s.total
             if s.episodes > bar.n:
                 bar.update(s.episodes - bar.n)
-            bar.set_postfix_str(s.rates() if s.state == "training" else s.text())
+            if s.state == "training":
+                bar.set_postfix_str(s.rates())
+            else:  # a test's bar shows its episodes itself
+                bar.set_postfix_str(f"testing: {s.phase}" if s.phase else s.state)
         if self.top is not None:
             self.top.set_postfix_str(summary)
 
