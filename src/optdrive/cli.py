@@ -263,7 +263,8 @@ class Reproduce:
     budget: Literal["quick", "paper", "tiny"] = "quick"
     """quick: 3 seeds x 30 episodes of 1000 steps on light traffic (minutes on a laptop);
     paper: 10 seeds x 300 episodes of 5000 steps, the paper's hyperparameters; tiny: a
-    smoke test of the pipeline (about 4 minutes on 2 cores; it learns nothing)."""
+    smoke test of the pipeline (about 6 minutes on 2 cores, compilation included; it
+    learns nothing)."""
     out: Path = Path("runs/reproduce")
     """Output folder (created; holding a sweep, it is resumed)."""
     executor: Literal["local", "ray", "inline"] = "local"
