@@ -65,7 +65,7 @@ def run_units(
     through `echo`'s stream (experiments.progress). allow_code_change: resume although
     finished units ran on other result code (experiments.provenance); refused otherwise."""
     out = Path(out)
-    check_executor(executor, address)  # before anything is written
+    check_executor(executor, address, workers)  # before anything is written
     if compile_cache == "":
         compile_cache = str(out.resolve() / ".jax_cache")
     check_sweep_file(out, sweep)
@@ -119,7 +119,9 @@ def run_units(
                 }
                 queued = sum(u.kind == "train" for u in todo)
                 n = getattr(ex, "workers", None) or workers or os.cpu_count() or 1
-                view.update(statuses, training_eta(statuses, queued, sweep.train.episodes, n))
+                eta = training_eta(statuses, queued, sweep.train.episodes, n)
+                training = queued or any(u.kind == "train" for u in running.values())
+                view.update(statuses, eta, training_done=not training)
     except KeyboardInterrupt:  # Ctrl-C: stop the running units now, not after they end
         stopped = True
         ex.terminate()
