@@ -144,16 +144,47 @@ def test_a_lorry_changing_right_on_an_arc_keeps_its_box_on_the_road():
             assert abs(float(d[-1]) - centre) < 0.05
 
 
-def test_the_length_scaled_gain_leaves_cars_unchanged():
-    """Up to 5 m the steering is exactly delta_nom + k_d dd; longer, the gain falls as 1 / L."""
-    from optdrive.sim.vehicle import nominal_steer
+def test_the_length_scaled_gain_and_limit_leave_cars_unchanged():
+    """Up to 5 m the steering is exactly clip(delta_nom + k_d dd, +-steer_max); longer, the
+    gain falls as 1 / L and the limit's tangent grows as L."""
+    from optdrive.sim.vehicle import nominal_steer, steer_limit
 
     s, d, g, v = jnp.array(100.0), jnp.array(3.0), jnp.array(0.01), jnp.array(25.0)
     for length, k in ((4.0, P.k_d), (5.0, P.k_d), (10.0, P.k_d / 2)):
-        nom = nominal_steer(CIRCUIT, s, d, g, v, length, P, DT)
-        got = lateral_control(0.2, CIRCUIT, s, d, g, v, length, P, DT)
-        want = jnp.clip(nom + k * 0.2, -P.steer_max, P.steer_max)
-        if length <= 5.0:
-            assert float(got) == float(want)
-        else:
-            np.testing.assert_allclose(float(got), float(want), rtol=1e-6)
+        for dd in (0.2, 5.0):  # inside the limit, and saturated
+            nom = nominal_steer(CIRCUIT, s, d, g, v, length, P, DT)
+            got = lateral_control(dd, CIRCUIT, s, d, g, v, length, P, DT)
+            lim = P.steer_max if length <= 5.0 else np.arctan(np.tan(P.steer_max) * 2.0)
+            want = jnp.clip(nom + k * dd, -lim, lim)
+            if length <= 5.0:
+                assert float(got) == float(want)
+                assert float(steer_limit(P, length)) == np.float32(P.steer_max)
+            else:
+                np.testing.assert_allclose(float(got), float(want), rtol=1e-6)
+
+
+def test_a_lorry_holds_its_lane_through_the_tightest_arcs():
+    """hwsim's R = 100 m arcs: at steer_max a vehicle longer than 10 m cannot follow them
+    and drifts off the road on the outside; at its own limit a 12 m lorry keeps its lane."""
+    from optdrive.sim.collisions import box_half_extents
+    from optdrive.sim.vehicle import track
+
+    cfg = SimConfig(road="hwsim")
+    road = make_road(cfg)
+
+    def lap(v0, d0):
+        def step(kin, _):
+            kin = track(road, P, kin, v0, d0, 12.0, cfg.dt, cfg.substeps)
+            _, lat = box_half_extents(12.0, 2.5, kin[2])
+            return kin, (kin[1] - lat, kin[1] + lat, kin[1])
+
+        kin = (jnp.float32(0.0), d0, jnp.float32(0.0), v0)
+        steps = int(road.length / float(v0) / cfg.dt)  # one lap
+        return jax.jit(lambda k: jax.lax.scan(step, k, None, length=steps)[1])(kin)
+
+    for v0 in (15.0, 30.0, 40.0):
+        for lane in range(cfg.n_lanes):
+            centre = (lane + 0.5) * cfg.lane_width
+            lo, hi, d = lap(jnp.float32(v0), jnp.float32(centre))
+            assert float(lo.min()) > 0.0 and float(hi.max()) < road.width, (v0, lane)
+            assert float(jnp.abs(d - centre).max()) < 0.3, (v0, lane)

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from optdrive.sim.collisions import box_half_extents, half_extents
 from optdrive.sim.road import Road
 from optdrive.sim.state import SimState
-from optdrive.sim.vehicle import nominal_steer, slip_angle, track
+from optdrive.sim.vehicle import nominal_steer, slip_angle, steer_gain, steer_limit, track
 
 BIG = 1e6
 REACH_STEPS = 3
@@ -193,7 +193,7 @@ def box_reach(road: Road, params, state: SimState, dd, dt: float, substeps: int)
     lr = params.lr_frac * le
     k_max = float(abs(road.seg_kappa).max())
     k_max = k_max / (1.0 - k_max * 0.5 * road.width)  # in the lane farthest inside
-    turn = jnp.sin(slip_angle(params.steer_max, params.lr_frac)) / lr - k_max  # (rad/m)
+    turn = jnp.sin(slip_angle(steer_limit(params, le), params.lr_frac)) / lr - k_max  # (rad/m)
     tail = (1.0 - jnp.cos(kin[2])) / jnp.maximum(turn, 1e-6)
     lo = jnp.minimum(lo, lo - jnp.where(kin[2] < 0.0, tail, 0.0))
     hi = jnp.maximum(hi, hi + jnp.where(kin[2] > 0.0, tail, 0.0))
@@ -225,8 +225,10 @@ def lateral_motion_bounds(road: Road, params, state: SimState, dd_lo, dd_hi, dt,
         nom = nominal_steer(
             road, state.s[0], de, state.gamma[0], state.v[0], state.length[0], params, dt
         )
-        a = jnp.clip((-params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
-        b = jnp.clip((params.steer_max - nom) / params.k_d, dd_lo, dd_hi)
+        le = state.length[0]
+        limit, gain = steer_limit(params, le), steer_gain(params, le)
+        a = jnp.clip((-limit - nom) / gain, dd_lo, dd_hi)
+        b = jnp.clip((limit - nom) / gain, dd_lo, dd_hi)
 
     lo_a, hi_a = box_reach(road, params, state, a, dt, substeps)  # box edges from each end
     lo_b, hi_b = box_reach(road, params, state, b, dt, substeps)

@@ -67,18 +67,36 @@ def longitudinal_control(dv, v, params, dt):
 
 
 STEER_LENGTH = 5.0
-"""Vehicles longer than this (m) steer with the gain k_d * STEER_LENGTH / length."""
+"""Vehicles longer than this (m) steer by their length (`steer_gain`, `steer_limit`)."""
+
+
+def steer_gain(params, length):
+    """Lateral controller gain (rad/m) of a vehicle `length` (...) (m) long: k_d for a car,
+    k_d * STEER_LENGTH / length for a longer one.
+
+    A lane change builds up heading at v sin(beta) / l_r, and the steering must take it out
+    again within its limit. At the car's gain a 12 m lorry turned more than that: it
+    overshot the lane centre by up to 0.8 m (35 m/s, the circuit's arcs), and its turned
+    box crossed the road edge. At the scaled gain it settles without overshoot
+    (tests/sim/test_vehicle.py). Cars (<= STEER_LENGTH) are unchanged, bit for bit."""
+    return jnp.where(length > STEER_LENGTH, params.k_d * STEER_LENGTH / length, params.k_d)
+
+
+def steer_limit(params, length):
+    """Steering limit (rad) of a vehicle `length` (...) (m) long: steer_max for a car; for
+    a longer one the angle that gives the same curvature, tan(limit) = tan(steer_max) *
+    length / STEER_LENGTH (a kinematic bicycle turns with curvature ~ tan(delta) / length).
+
+    At steer_max a vehicle longer than 10 m could not follow hwsim's R = 100 m arcs at all:
+    it drifted off the road on the outside (`optdrive bench safety --traffic lorry`)."""
+    long = jnp.arctan(jnp.tan(params.steer_max) * length / STEER_LENGTH)
+    return jnp.where(length > STEER_LENGTH, long, params.steer_max)
 
 
 def lateral_control(dd, road: Road, s, d, gamma, v, length, params, dt):
-    """Steering (rad) tracking a lateral offset change `dd` (m): delta = delta_nom + k dd,
-    k = k_d for a car, k_d * STEER_LENGTH / length for a longer vehicle.
-
-    Why the length: a change builds up heading at v sin(beta) / l_r, and steering held at
-    its limit steer_max must take it out again. At the full gain a 12 m lorry turns more
-    than that limit can undo in time: it overshot the lane centre by up to 0.8 m (35 m/s,
-    the circuit's arcs), and its turned box crossed the road edge. At the scaled gain it
-    settles without overshoot (tests/sim/test_vehicle.py); cars (<= 5 m) are unchanged.
+    """Steering (rad) tracking a lateral offset change `dd` (m): delta = delta_nom + k dd
+    within +-limit; k and the limit are the vehicle's (`steer_gain`, `steer_limit`: a
+    car's are k_d and steer_max).
 
     delta_nom aligns the velocity with the lane over the coming step of length `dt`: with
     beta held, the heading drifts at v (beta / l_r - kappa_eff), so the step-averaged
@@ -87,8 +105,12 @@ def lateral_control(dd, road: Road, s, d, gamma, v, length, params, dt):
     instead would overshoot the heading whenever dt v / l_r > 1 (e.g. 30 m/s, 0.1 s).
     """
     delta_nom = nominal_steer(road, s, d, gamma, v, length, params, dt)
-    k = params.k_d * jnp.minimum(1.0, STEER_LENGTH / length)
-    return jnp.clip(delta_nom + k * dd, -params.steer_max, params.steer_max)
+    car = jnp.clip(delta_nom + params.k_d * dd, -params.steer_max, params.steer_max)
+    limit = steer_limit(params, length)
+    long = jnp.clip(delta_nom + steer_gain(params, length) * dd, -limit, limit)
+    # a car's steering as one expression of its own: selected per vehicle, so XLA compiles
+    # a car's arithmetic as before (one shared expression rounded others' offsets by 1 ulp)
+    return jnp.where(length > STEER_LENGTH, long, car)
 
 
 def nominal_steer(road: Road, s, d, gamma, v, length, params, dt):
