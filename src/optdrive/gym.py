@@ -35,6 +35,7 @@ from optdrive.options.modes import MODES, Mode, get_mode
 from optdrive.runtime import cache_by
 from optdrive.sim.config import EnvParams, SimConfig
 from optdrive.sim.env import Env
+from optdrive.sim.reward import ego_headway_gap, right_lane_open
 
 __all__ = ["HighwayEnv", "MODES", "check_action", "pieces"]
 
@@ -60,7 +61,12 @@ class Pieces(NamedTuple):
     """The pure functions both Gymnasium envs jit, for one (SimConfig, mode).
 
     reset(key, params) -> (obs (obs_size,), state, info): info holds bounds (4,), speed
-        (m/s), lane, t and, where the mode has options (not `direct`), action_mask (n,).
+        (m/s), lane, t, offset (the ego's lateral offset d, m), gap (bumper gap to the
+        leader overlapping the ego laterally, m; d_max if none: sim.reward.ego_headway_gap),
+        right_open (the lane to the ego's right is open: sim.reward.right_lane_open) and,
+        where the mode has options (not `direct`), action_mask (n,). offset, gap and
+        right_open are what `optdrive.rollout.Trajectory` records of each step (d, gap,
+        right_open), so a Gymnasium loop can build the same trace.
     outputs(key, state, pair, params) -> (state', out): one step without auto-reset, for
         the master action as its stored pair (a_cont (C,), a_disc ()) (`Mode.master`);
         the step's key is fold_in(episode key, t), so no key is carried back to Python
@@ -104,22 +110,25 @@ def pieces(env: Env, mode: Mode | str = "continuous") -> Pieces:
 def _pieces(env: Env, mode: Mode) -> Pieces:
     driver = env if mode.direct else HierarchicalEnv(env, mode)
 
-    def extras(state):
+    def extras(state, params):
         sim = sim_state(state)
         out = {"speed": sim.v[0], "lane": env.road.lane_of(sim.d[0]), "t": sim.t}
+        out["offset"] = sim.d[0]
+        out["gap"] = ego_headway_gap(env.road, sim, env.config.d_max)
+        out["right_open"] = right_lane_open(env.road, params, sim)
         if not mode.direct:
             out["action_mask"] = driver.action_mask(state)
         return out
 
     def reset_fn(key, params):
         obs, state = driver.reset(key, params)
-        return obs, state, {"bounds": sim_state(state).bounds, **extras(state)}
+        return obs, state, {"bounds": sim_state(state).bounds, **extras(state, params)}
 
     def outputs(key, state, pair, params):
         sub = jax.random.fold_in(key, sim_state(state).t)
         obs, new, r, term, trunc, info = driver.step_env(sub, state, mode.master(*pair), params)
         out = {"obs": obs, "reward": r, "terminated": term, "truncated": trunc}
-        return new, {**out, **info, **extras(new)}
+        return new, {**out, **info, **extras(new, params)}
 
     key0, p0 = jax.random.key(0), env.default_params
     pair0 = (jnp.zeros(mode.cont_dim, jnp.float32), jnp.zeros((), jnp.int32))
@@ -437,7 +446,8 @@ class HighwayEnv(HighwayAdapter, gymnasium.Env):
     anything outside the space raises ValueError (`check_action`). Reward: float in [-1, 1].
     terminated: the ego collided; truncated: params.max_steps steps were taken.
     Info: the simulator's info (penalties p_f, p_v, p_c, p_r, collision, dv, dd, bounds, ...)
-    plus speed, lane and t, as Python scalars and NumPy arrays.
+    plus speed, lane, t, offset (m), gap (m) and right_open (`pieces`), as Python scalars
+    and NumPy arrays.
     """
 
     def __init__(

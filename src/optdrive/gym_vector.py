@@ -14,15 +14,19 @@ Autoreset: Gymnasium's AutoresetMode.SAME_STEP (metadata["autoreset_mode"]). Whe
 episode ends, step returns the first observation of the next episode; info["final_obs"]
 (object array, None elsewhere) holds the observation it ended in and info["final_info"] its
 step's info, both with masks `_final_obs` / `_final_info`; that env's other info entries
-are its reset info (bounds, speed, lane, t, action_mask), and the step-only entries are
+are its reset info (bounds, speed, lane, t, offset, gap, right_open, action_mask), and
+the step-only entries are
 masked off (`_key` False, value 0): the layout SyncVectorEnv builds in SAME_STEP mode.
 
 Seeding follows SyncVectorEnv: reset(seed=s) seeds env i with s + i, reset(seed=[s0, ...])
 env i with s_i, and env i then draws exactly the keys a `HighwayEnv` seeded alike draws, in
 episode after episode (its next episode's keys are drawn on the host when one starts, and
 wait on the device for the step that ends it). So env i of the vector env is the single env
-with the same seed, step by step. Invalid actions raise ValueError naming the env
-(`gym.check_action`).
+with the same seed, step by step. reset(options={"reset_keys": keys}) starts env i's
+episode from the JAX key keys[i] instead ((B, 2) uint32 key data, e.g. the keys
+`optdrive.rollout.reset_keys` says a compiled rollout starts from): the same initial
+states as `rollouts` on those keys (traffic is deterministic, so the same episodes under
+the same actions). Invalid actions raise ValueError naming the env (`gym.check_action`).
 """
 
 from __future__ import annotations
@@ -214,8 +218,11 @@ class HighwayVectorEnv(HighwayAdapter, VectorEnv):
     # ---- API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """Reset all B envs. seed: None (continue each env's stream), an int s (env i gets
-        s + i) or a list of B ints / None. options: {"params": EnvParams} from now on.
-        Returns obs (B, obs_size) float32 and infos (bounds, speed, lane, t, action_mask)."""
+        s + i) or a list of B ints / None. options: {"params": EnvParams} from now on;
+        {"reset_keys": (B, 2) uint32 key data}: env i's episode starts from reset key i
+        (its later episodes from its seed's stream, as usual).
+        Returns obs (B, obs_size) float32 and infos (bounds, speed, lane, t, offset, gap,
+        right_open, action_mask)."""
         seeds = self._seeds(seed)
         if isinstance(seed, int):
             super().reset(seed=seed)  # VectorEnv.np_random / np_random_seed
@@ -231,6 +238,8 @@ class HighwayVectorEnv(HighwayAdapter, VectorEnv):
             else:
                 words[i] = self._pending[i]
             self._pending[i] = self._draw(i)
+        if options and options.get("reset_keys") is not None:
+            words[:, 0] = self._reset_keys_of(options["reset_keys"])
         self._pending_dev = jax.device_put(self._pending, self._batch_sharding)
         self._ep, self._state, packed = self._reset_fn(words, self._params)
         out = _unpack_batch(np.array(packed), self._reset_layout)
@@ -302,6 +311,18 @@ class HighwayVectorEnv(HighwayAdapter, VectorEnv):
                     raise ValueError(f"seed[{i}]={s!r}: must be None or an integer >= 0")
             return [None if s is None else int(s) for s in seed]
         raise ValueError(f"seed={seed!r}: must be None, an int or a list of {self.num_envs}")
+
+    def _reset_keys_of(self, keys) -> np.ndarray:
+        """Reset keys (B, 2) uint32 key data (raw keys, or typed threefry keys (B,))."""
+        if isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
+            keys = jax.random.key_data(keys)
+        k = np.asarray(keys)
+        if k.shape != (self.num_envs, 2) or k.dtype != np.uint32:
+            raise ValueError(
+                f"options['reset_keys']: must be ({self.num_envs}, 2) uint32 key data, got "
+                f"{k.dtype} of shape {k.shape}"
+            )
+        return k
 
     def _draw(self, i: int) -> np.ndarray:
         """Env i's next episode words (2, 2): what HighwayEnv.reset draws from np_random."""

@@ -1,6 +1,6 @@
 """Rollouts: policies drive a HierarchicalEnv in one `lax.scan`; one metrics set over them."""
 
-from optdrive.rollout.core import Trajectory, rollout, rollouts
+from optdrive.rollout.core import Trajectory, bound_violation, reset_keys, rollout, rollouts
 from optdrive.rollout.policy import (
     FIXED,
     ChoicePolicy,
@@ -21,7 +21,9 @@ __all__ = [
     "SweepPolicy",
     "Trajectory",
     "ZeroPolicy",
+    "bound_violation",
     "fixed_policy",
+    "reset_keys",
     "rollout",
     "rollouts",
 ]

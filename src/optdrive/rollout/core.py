@@ -84,8 +84,10 @@ class Trajectory:
         return cls(**{k: traces[k] for k in names})
 
 
-def _violation(info) -> jnp.ndarray:
-    b = info["bounds"]
+def bound_violation(info) -> jnp.ndarray:
+    """Trajectory.violation of a step's info (dv, dd, bounds): the reference the step
+    applied left its bounds by more than BOUND_TOL (jnp or NumPy info, any leading axes)."""
+    b = jnp.moveaxis(jnp.asarray(info["bounds"]), -1, 0)
     return (
         (info["dv"] < b[0] - BOUND_TOL)
         | (info["dv"] > b[1] + BOUND_TOL)
@@ -152,7 +154,7 @@ def rollout(
             lat=info["active_options"][1],
             reasons=info.get("termination_reason", jnp.zeros(2, jnp.int32)),
             overridden=info["option_overridden"] & alive,
-            violation=_violation(info) & alive,
+            violation=bound_violation(info) & alive,
             other_collisions=jnp.where(alive, info["other_collisions"], 0),
             states=sim if keep_states else None,
             probe=None if probe is None else probe(hs, params),
@@ -161,6 +163,13 @@ def rollout(
 
     carry = (obs, hs, jnp.zeros((), bool), jnp.ones((), bool))
     return jax.lax.scan(body, carry, jax.random.split(k_run, steps))[1]
+
+
+def reset_keys(key, episodes: int) -> jnp.ndarray:
+    """The reset keys (E, 2) of the episodes of `rollouts(..., key, steps, E)`: episode e
+    starts from env.reset(reset_keys(key, E)[e]). Another driver of the same episodes (a
+    Gymnasium vector env, reset(options={"reset_keys": ...})) starts from these."""
+    return jax.vmap(lambda k: jax.random.split(k)[0])(jax.random.split(key, episodes))
 
 
 def rollouts(he, policy, key, steps: int, episodes: int, **kw) -> Trajectory:

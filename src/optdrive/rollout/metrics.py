@@ -20,6 +20,10 @@ OVERSHOOT_WINDOW after the arrival, the start of the next change, the start of a
 lane-change option (option setups: the master chose another change once this one's option
 ended), or the ego having stayed centred for SETTLED, whichever comes first.
 
+Jerk (`jerk_rms`): the RMS jerk of the speed (m/s^3) per episode, the second difference
+of v over three consecutive counted steps of one episode divided by dt^2: the paper's
+smoothness measure (the definition of experiments.claims.overtaking_jerk, per episode).
+
 Reward costs (`reward_costs`): the mean reward per step split by term, recomputed from the
 traces, so that two drivers' scores can be compared term by term.
 
@@ -138,6 +142,21 @@ def episode_metrics(tr, road, dt: float, d_max: float) -> dict:
         "bound_violations": jnp.sum(tr.violation & w, -1, dtype=jnp.int32),
         "other_collisions": jnp.sum(jnp.where(w, tr.other_collisions, 0), -1, dtype=jnp.int32),
     }
+
+
+def jerk_rms(tr, dt: float):
+    """RMS jerk of the speed (m/s^3) of each episode (...,) of a Trajectory (..., T): the
+    second difference v[t] - 2 v[t-1] + v[t-2] over three consecutive counted steps of one
+    episode (none of t-1, t begins an episode), / dt^2; NaN for an episode of fewer than
+    three counted steps. jnp: inside jit or on NumPy traces."""
+    v = jnp.asarray(tr.v, jnp.float32)
+    w = jnp.asarray(tr.alive, bool)
+    first = jnp.asarray(tr.first, bool)
+    ok = w[..., 2:] & w[..., 1:-1] & w[..., :-2] & ~first[..., 1:-1] & ~first[..., 2:]
+    j = (v[..., 2:] - 2.0 * v[..., 1:-1] + v[..., :-2]) / dt**2
+    n = jnp.sum(ok, -1)
+    rms = jnp.sqrt(jnp.sum(jnp.where(ok, j * j, 0.0), -1) / jnp.maximum(n, 1))
+    return jnp.where(n > 0, rms, jnp.nan)
 
 
 COSTS = ("cost_following", "cost_speed", "cost_centre", "cost_right", "cost_collision")
