@@ -1,5 +1,5 @@
-"""Command line: `optdrive reproduce | report | test-seeds | train | evaluate | render | bench
-...` (sim, safety, train, checkpoint).
+"""Command line: `optdrive reproduce | report | test-seeds | train | evaluate | render | score
+| bench ...` (sim, safety, train, checkpoint).
 
 Each command is a typed dataclass whose field docstrings are the help text (tyro).
 Heavy imports happen inside the commands so `--help` stays fast.
@@ -224,6 +224,115 @@ def evaluate(cmd: Evaluate) -> dict:
     return out
 
 
+@dataclass
+class Score:
+    """Score a driver on the benchmark's task suite beside the reference drivers (IDM/MOBIL
+    and the four shipped policies): mean reward per step with 95 % intervals, collisions,
+    the safety layer's interventions, lane changes, jerk, speed, right-lane share, centre
+    offset, per task and overall (optdrive.benchmark). Give one driver: --pretrained,
+    --run, --fixed, --callable or --sb3; or --write-reference."""
+
+    pretrained: str | None = None
+    """A policy shipped with the package: continuous, options, combined or hybrid."""
+    run: Path | None = None
+    """A trained run directory (its policy chosen by --which)."""
+    which: str = "best"
+    """With --run: 'best' (the paper's selection rule), 'final' or an evaluated episode."""
+    fixed: str | None = None
+    """A fixed policy: 'idm' (the IDM/MOBIL reference ego)."""
+    callable: str | None = None
+    """A batched NumPy callable 'module:name' (with --mode): fn(obs) or fn(obs, mask) ->
+    actions (optdrive.benchmark.agents)."""
+    sb3: Path | None = None
+    """A Stable-Baselines3 model file (with --algo; needs the 'sb3' extra)."""
+    algo: str | None = None
+    """The SB3 algorithm: PPO, A2C, DQN, DDPG, TD3, SAC or MaskablePPO."""
+    mode: str | None = None
+    """The mode the driver drives (required with --callable; checked otherwise)."""
+    suite: str = "full"
+    """The suite: 'full' (the paper's tests and traffic mixes) or 'smoke' (CI)."""
+    tasks: tuple[str, ...] = ()
+    """Score only these tasks of the suite."""
+    no_safety: bool = False
+    """Drive with the safety layer off (EnvParams.safety_layer = 0): the raw collision rate."""
+    json: bool = False
+    """Print one JSON object (suite version, per-task figures, overall, reference rows)."""
+    figure: Path | None = None
+    """Write a scorecard figure here (e.g. score.png)."""
+    write_reference: bool = False
+    """Score the reference drivers on --suite and write the package's scorecard
+    (optdrive/benchmark/reference/<suite>.json, or --reference-out)."""
+    reference_out: Path | None = None
+    """With --write-reference: write the scorecard here instead."""
+    compile_cache: str | None = None
+    """Folder of JAX's persistent compilation cache (a second score compiles nothing)."""
+
+
+def _score_agent(cmd: Score):
+    from optdrive.benchmark import agents
+
+    given = {
+        "--pretrained": cmd.pretrained,
+        "--run": cmd.run,
+        "--fixed": cmd.fixed,
+        "--callable": cmd.callable,
+        "--sb3": cmd.sb3,
+    }
+    chosen = [k for k, v in given.items() if v is not None]
+    if len(chosen) != 1:
+        raise ValueError(f"agent: give exactly one of {', '.join(given)} (got {chosen or 'none'})")
+    if cmd.sb3 is not None:
+        if cmd.algo is None:
+            raise ValueError(f"--algo: required with --sb3 (one of {agents.SB3_ALGOS})")
+        return agents.from_sb3(cmd.sb3, cmd.algo, cmd.mode)
+    if cmd.algo is not None:
+        raise ValueError("--algo: only with --sb3")
+    if cmd.callable is not None:
+        if cmd.mode is None:
+            raise ValueError("--mode: required with --callable")
+        return agents.from_callable(agents.load_callable(cmd.callable), cmd.mode, cmd.callable)
+    if cmd.pretrained is not None:
+        return agents.resolve(agents.pretrained(cmd.pretrained), cmd.mode)
+    if cmd.fixed is not None:
+        return agents.resolve(agents.fixed(cmd.fixed), cmd.mode)
+    return agents.resolve(agents.from_run(cmd.run, cmd.which), cmd.mode)
+
+
+def score(cmd: Score) -> dict:
+    from optdrive import benchmark
+    from optdrive.benchmark.suite import get_suite, select
+
+    select(get_suite(cmd.suite), cmd.tasks)  # unknown suite or task: before any work
+    if cmd.compile_cache:
+        runtime.use_compile_cache(cmd.compile_cache)
+
+    def progress(msg):
+        print(f"optdrive score: {msg}", file=sys.stderr, flush=True)
+
+    if cmd.write_reference:
+        if cmd.tasks or cmd.no_safety:
+            raise ValueError("--write-reference: scores the whole suite with the safety layer")
+        data = benchmark.write_reference(cmd.suite, cmd.reference_out, progress=progress)
+        for d, r in data["drivers"].items():
+            o = r["overall"]
+            print(f"{d:12s} reward {o['reward_mean']:.4f}  collisions {o['collisions']}  "
+                  f"interventions {o['intervention_rate']:.3f}  ({r['wall_s']:.0f} s)")  # fmt: skip
+        return data
+    agent = _score_agent(cmd)
+    result = benchmark.score(
+        agent, cmd.suite, safety=not cmd.no_safety, tasks=cmd.tasks, progress=progress
+    )
+    if cmd.figure is not None:
+        benchmark.figure(result, cmd.figure)
+    if cmd.json:
+        print(json.dumps(result))
+    else:
+        print(benchmark.table(result))
+        if cmd.figure is not None:
+            print(f"wrote {cmd.figure}")
+    return result
+
+
 BENCHES = ("sim", "safety", "train", "checkpoint")
 
 
@@ -417,8 +526,8 @@ def _interrupted(cmd: str, rest: list[str]) -> str:
 
 
 COMMANDS = (
-    "reproduce", "report", "test-seeds", "ablate", "train", "evaluate", "render", "bench",
-    "archive", "export-pretrained",
+    "reproduce", "report", "test-seeds", "ablate", "train", "evaluate", "render", "score",
+    "bench", "archive", "export-pretrained",
 )  # fmt: skip
 
 
@@ -461,6 +570,8 @@ def _run(cmd: str, rest: list[str]) -> None:
         ablate(tyro.cli(tyro.conf.OmitArgPrefixes[Ablate], args=rest, prog="optdrive ablate"))
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
+    elif cmd == "score":
+        score(tyro.cli(Score, args=rest, prog="optdrive score"))
     elif cmd == "export-pretrained":
         from optdrive.experiments import pretrained
 
