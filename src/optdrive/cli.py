@@ -325,7 +325,7 @@ def score(cmd: Score) -> dict:
     if cmd.figure is not None:
         benchmark.figure(result, cmd.figure)
     if cmd.json:
-        print(json.dumps(result))
+        print(json.dumps(result, allow_nan=False))
     else:
         print(benchmark.table(result))
         if cmd.figure is not None:

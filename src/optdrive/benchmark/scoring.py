@@ -122,6 +122,17 @@ def _num(x):
     return None if math.isnan(x) else x
 
 
+def jsonable(tree):
+    """`tree` (dicts, lists, numbers) with NaN and infinite floats as None: strict JSON."""
+    if isinstance(tree, dict):
+        return {k: jsonable(v) for k, v in tree.items()}
+    if isinstance(tree, list | tuple):
+        return [jsonable(v) for v in tree]
+    if isinstance(tree, float) and not math.isfinite(tree):
+        return None
+    return tree
+
+
 def task_figures(task: Task, tr, probe, mode, safety: bool) -> dict:
     """The figures (module docstring) of one task's Trajectory (E, T) and probe."""
     road, dt, d_max = make_road(task.config), task.config.dt, task.config.d_max
@@ -304,7 +315,7 @@ def score(
     }
     if reference and name != "custom":
         out["reference"] = reference_rows(name, [t.name for t in chosen], safety)
-    return out
+    return jsonable(out)
 
 
 __all__ = [
