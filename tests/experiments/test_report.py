@@ -207,3 +207,23 @@ def test_density_bands_are_the_episodes_quartiles_else_the_seeds_range_and_say_s
     assert "interquartile range of the test episodes" in text and "for options" in text
     assert "for hybrid the band spans the lowest to the highest of the 3 seeds' means" in text
     assert "no band for IDM/MOBIL" in text
+
+
+def test_a_redraw_reads_the_traces_of_a_folder_given_relative(tmp_path, monkeypatch):
+    """units/<unit>.json names its traces relative to the folder; a redraw of a folder
+    given as a relative path read them at folder/folder/tests/... (the ablation's redraw)."""
+    lon = np.array([[M]])
+    (tmp_path / "run").mkdir()
+    _folder_with_traces(tmp_path / "run", lon, lon, np.ones((1, 1), bool))
+    monkeypatch.chdir(tmp_path)
+    seen = []
+
+    def fake_test_data(out, sweep, name, result):
+        seen.append((out / result["traces"]).exists())
+        return {"density": {"reward_mean": {"mean": [0.5], **{q: [0.5] for q in R.BAND}}}}
+
+    monkeypatch.setattr(R, "test_data", fake_test_data)
+    monkeypatch.setattr(R.Sweep, "from_dict", staticmethod(lambda d: None))
+    data = {"sweep": {}, "tests": {"combined": {"density": {"reward_mean": {"mean": [0.5]}}}}}
+    R.add_quartiles(Path("run"), data)
+    assert seen == [True]

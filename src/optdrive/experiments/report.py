@@ -1047,10 +1047,11 @@ def add_quartiles(out: Path, data: dict) -> list[str]:
         if BAND[0] in dens["reward_mean"]:
             continue
         meta = out / "units" / f"{unit}.json"
-        traces = out / json.loads(meta.read_text())["traces"] if meta.exists() else None
-        if traces is None or not traces.exists():
+        rel = json.loads(meta.read_text())["traces"] if meta.exists() else None
+        if rel is None or not (out / rel).exists():
             continue
-        fresh = test_data(out, Sweep.from_dict(data["sweep"]), name, {"traces": traces})["density"]
+        # the unit's record, as test_data reads it: relative to `out`
+        fresh = test_data(out, Sweep.from_dict(data["sweep"]), name, {"traces": rel})["density"]
         if not np.allclose(
             fresh["reward_mean"]["mean"], dens["reward_mean"]["mean"], 0, 1e-9, equal_nan=True
         ):
