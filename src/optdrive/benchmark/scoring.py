@@ -63,6 +63,13 @@ PARTS = ("dv", "dd")
 """The low-level references the continuous parts of a master action set, in order."""
 
 
+INTERVENTION_FIELDS = (
+    "intervention_rate", "intervened_steps", "override_rate", "change_rate",
+    "dv_change_mean", "dd_change_mean",
+)  # fmt: skip
+"""A score's figures of the safety layer's interventions (None until measured)."""
+
+
 def t_quantile(df: float, level: float = LEVEL) -> float:
     """The two-sided Student-t quantile t((1 + level) / 2, df) (inf for df <= 0)."""
     if not df > 0:
@@ -152,12 +159,7 @@ def task_figures(task: Task, tr, probe, mode, safety: bool) -> dict:
         "reward_sd": _num(sd),
         "collisions": collisions,
         "collisions_per_1000_steps": 1000.0 * collisions / max(steps, 1),
-        "intervention_rate": None,
-        "intervened_steps": None,
-        "override_rate": None,
-        "change_rate": None,
-        "dv_change_mean": None,
-        "dd_change_mean": None,
+        **dict.fromkeys(INTERVENTION_FIELDS),  # filled in where the safety layer was measured
         "lane_changes": int(lc["count"]),
         "lane_changes_per_km": lc["count"] / km if km > 0 else None,
         "lane_change_time_s": _num(np.mean(lc["times"])) if lc["times"] else None,
@@ -215,12 +217,7 @@ def overall_figures(figs: list[dict]) -> dict:
         "reward_ci": [_num(lo), _num(hi)],
         "collisions": tot("collisions"),
         "collisions_per_1000_steps": 1000.0 * tot("collisions") / max(steps, 1),
-        "intervention_rate": None,
-        "intervened_steps": None,
-        "override_rate": None,
-        "change_rate": None,
-        "dv_change_mean": None,
-        "dd_change_mean": None,
+        **dict.fromkeys(INTERVENTION_FIELDS),  # filled in where the safety layer was measured
         "lane_changes": n_lc,
         "lane_changes_per_km": n_lc / km if km > 0 else None,
         "lane_change_time_s": lc_time / n_lc if n_lc else None,
