@@ -1,4 +1,5 @@
-"""The four master-action interfaces: masks, overrides, active options, safety."""
+"""The master-action interfaces (the paper's four and flex): masks, overrides, active
+options, safety."""
 
 import jax
 import jax.numpy as jnp
@@ -66,6 +67,31 @@ def test_combined_mask_when_only_the_longitudinal_option_terminates():
     mask = np.asarray(h.action_mask(hs)).reshape(4, 4)
     assert mask[2, :].tolist() == [True, True, True, False]  # no lane to the right of lane 0
     assert not mask[[0, 1, 3], :].any()
+
+
+def test_flex_interrupts_a_running_lane_change_and_hybrid_does_not():
+    """Mid lane change (lane 0 -> 1, not terminated): hybrid keeps only the running option
+    open, flex every available one; reversing it is a switch, which costs the learner's
+    stored reward (never the environment's) and brings the ego back to its own centre."""
+    ego = {"s": 0.0, "d": 2.6, "v": 25.0}  # 0.8 m left of lane 0's centre (1.8 m)
+    hyb, flex = HierarchicalEnv(ROAD_ENV, "hybrid"), HierarchicalEnv(ROAD_ENV, "flex")
+    assert np.asarray(hier_state(hyb, [ego, FAR], (-1, LL)).mask).tolist() == [0, 0, 1, 0]
+    hs = hier_state(flex, [ego, FAR], (-1, LL))
+    assert np.asarray(hs.mask).tolist() == [1, 1, 1, 1]  # e, m, ll, lr (lr: back to lane 0)
+    step = jax.jit(flex.step_env)
+    key = jax.random.PRNGKey(0)
+    _, hs_on, r_on, *_, info_on = step(key, hs, (jnp.float32(0.0), jnp.int32(2)), P)
+    _, hs_back, r_back, *_, info_back = step(key, hs, (jnp.float32(0.0), jnp.int32(3)), P)
+    assert not bool(info_on["option_switched"]) and bool(info_back["option_switched"])
+    assert int(info_back["active_options"][1]) == core.LR
+    cost = flex.mode.deliberation_cost
+    assert cost > 0
+    assert float(flex.mode.learner_reward(r_back, info_back)) == pytest.approx(float(r_back) - cost)
+    assert float(flex.mode.learner_reward(r_on, info_on)) == float(r_on)
+    assert float(hs_back.sim.d[0]) < 2.6 < float(hs_on.sim.d[0])
+    d, _, active, _ = _drive(flex, hs_back, (jnp.float32(0.0), jnp.int32(3)), 60)
+    assert abs(d[-1] - 1.8) < 0.05 and d.min() >= 1.8 - 0.05  # back, without overshoot
+    assert np.all(np.diff(d) <= 1e-4)
 
 
 @pytest.mark.slow  # compiles its own env programs

@@ -1,5 +1,7 @@
 """The compiled training loop: determinism per key, seeds differ, counters, no retrace."""
 
+import dataclasses
+
 import chex
 import jax
 import numpy as np
@@ -114,3 +116,28 @@ def test_stride_unrolled_updates_equal_one_step_at_a_time(setup, g0, n):
         actor_steps = sum((g0 + i) % tr.config.agent.actor_stride == 0 for i in range(n))
         expect = actor_steps if setup != "options" else 0
         assert np.all(np.asarray(counts["actor_loss"]) == expect)
+
+
+def test_flex_stores_its_deliberation_cost_in_the_replay_only():
+    """A switch costs the learner's stored reward, never the episode's metrics: with a cost
+    of 10, stored rewards below the environment's range (-1) appear, each 10 below one in
+    it, while the metrics' rewards stay in [-1, 1]."""
+    from optdrive.agents.pdqn import PDQN
+    from optdrive.agents.registry import LEARNERS, register_learner
+    from optdrive.options.modes import FLEX, MODES, register_mode
+
+    costly = register_mode(dataclasses.replace(FLEX, name="flex_cost10", deliberation_cost=10.0))
+    try:
+        register_learner(costly, PDQN)
+        tr = make_train(tiny("flex_cost10", episode_steps=200, warmup_steps=200))
+        ts, hist = _train(tr, jax.random.PRNGKey(0), 1)
+    finally:  # the registries other tests see stay the built-in ones
+        MODES.pop("flex_cost10")
+        LEARNERS.pop("flex_cost10", None)
+    t = tr.codec.decode(jax.tree_util.tree_map(lambda x: x[0, :200], ts.seeds.buffer.data))
+    r = np.asarray(t["reward"])
+    switched = r < -1.0
+    assert switched.any() and not switched.all()  # the random master interrupts sometimes
+    assert np.all((r[switched] + 10.0 >= -1.0) & (r[switched] + 10.0 <= 1.0))
+    assert np.all((r[~switched] >= -1.0) & (r[~switched] <= 1.0))
+    assert np.all(hist[0]["reward_mean"] >= -1.0)

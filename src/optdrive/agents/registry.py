@@ -4,6 +4,7 @@ continuous  STD3: TD3 over the bounded low-level action (De Cooman et al. 2023)
 options     intra-option clipped double DQN over the 6 options (Algorithm 1)
 combined    the same over the 16 (O_v, O_d) pairs (Algorithm 2)
 hybrid      P-DQN over (Delta-v~, O_d) (Algorithm 3)
+flex        the same over flex's interrupting lateral options (beyond the paper)
 
 A new way to drive registers its mode (`options.modes.register_mode`) and its learner here
 (`register_learner`).
@@ -16,18 +17,21 @@ from optdrive.agents.config import AgentConfig
 from optdrive.agents.options_dqn import OptionsDQN
 from optdrive.agents.pdqn import PDQN
 from optdrive.agents.td3 import TD3
-from optdrive.options.modes import MODES, Mode, get_mode
+from optdrive.options.modes import MODES, PAPER_MODES, Mode, get_mode
 
 LEARNERS: dict[str, type[Learner]] = {
     "continuous": TD3,
     "options": OptionsDQN,
     "combined": OptionsDQN,
     "hybrid": PDQN,
+    "flex": PDQN,
 }
 
 SETUPS = tuple(MODES)
-"""The four setups of the paper: one per mode, named after it (a setup is the name of a
-mode as configs, results and the CLI spell it; see `options.modes`)."""
+"""Every built-in setup: one per mode, named after it (a setup is the name of a mode as
+configs, results and the CLI spell it; see `options.modes`)."""
+PAPER_SETUPS = tuple(m.name for m in PAPER_MODES)
+"""The paper's four setups, in its order: what the budgets train and the claims judge."""
 
 
 def register_learner(mode: Mode | str, learner: type[Learner]) -> None:

@@ -18,12 +18,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from optdrive.options.modes import MODES
+
 
 @dataclass
 class CheckpointBench:
     """Time and size of a training checkpoint, whole state against replay segments."""
 
-    setup: Literal["continuous", "options", "combined", "hybrid"] = "hybrid"
+    setup: Literal[tuple(MODES)] = "hybrid"
     """Setup whose TrainState is saved (its transition rows differ in width)."""
     seeds: int = 5
     """Seeds R in the state (a paper-budget unit has 5)."""

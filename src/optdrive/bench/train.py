@@ -26,9 +26,10 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-from optdrive.options.modes import CONTINUOUS, MODES
+from optdrive.options.modes import CONTINUOUS, MODES, PAPER_MODES
 
-SETUPS = tuple(MODES)
+SETUPS = tuple(m.name for m in PAPER_MODES)
+"""What 'all' times: the paper's four (its slowdown claim is about them)."""
 BASE = CONTINUOUS.name
 """The setup the others' speeds are quoted against (the paper's slowdowns)."""
 
@@ -37,7 +38,7 @@ BASE = CONTINUOUS.name
 class TrainBench:
     """Benchmark the training program of one setup (or all, side by side)."""
 
-    setup: Literal["continuous", "options", "combined", "hybrid", "all"] = "all"
+    setup: Literal[(*MODES, "all")] = "all"
     """Setup to time; 'all' times the four in `rounds` rounds (a fresh process each run)
     and adds each one's speed relative to continuous."""
     rounds: int = 2

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from optdrive.agents.config import AgentConfig
-from optdrive.agents.registry import SETUPS
-from optdrive.sim.config import EnvParams, SimConfig
+from optdrive.agents.registry import PAPER_SETUPS, SETUPS
+from optdrive.sim.config import EnvParams, SimConfig, sized_for
 from optdrive.train.config import TrainConfig
 
 IDM = "idm"
@@ -147,12 +147,12 @@ def _quick() -> Sweep:
     )
     return Sweep(
         budget="quick",
-        setups=SETUPS,
+        setups=PAPER_SETUPS,
         train=train,
         test_densities=(1.0, 2.0, 3.0, 5.0, 8.0),
         test_episodes=10,
         test_steps=600,
-        shipped=shipped_setups(SETUPS),
+        shipped=shipped_setups(PAPER_SETUPS),
     )
 
 
@@ -169,7 +169,9 @@ def _paper() -> Sweep:
     # the end (the slowest setup's two groups run side by side last), and each unit is half
     # as long to lose to a stop; per seed-step a 5-seed program runs as fast as a 10-seed
     # one (docs/results/README.md, `paper/`)
-    return Sweep(budget="paper", setups=SETUPS, train=TrainConfig(), test_steps=5000, seed_groups=2)
+    return Sweep(
+        budget="paper", setups=PAPER_SETUPS, train=TrainConfig(), test_steps=5000, seed_groups=2
+    )
 
 
 def _tiny() -> Sweep:
@@ -190,7 +192,7 @@ def _tiny() -> Sweep:
     )
     return Sweep(
         budget="tiny",
-        setups=SETUPS,
+        setups=PAPER_SETUPS,
         train=train,
         test_densities=(1.0, 5.0),
         test_episodes=2,
@@ -213,8 +215,9 @@ def budget_sweep(name: str) -> Sweep:
 class Overrides:
     """Fields of a budget to change (None: the budget's value); `optdrive reproduce` flags."""
 
-    setups: tuple[Literal["continuous", "options", "combined", "hybrid"], ...] | None = None
-    """Setups to train and test (default: all four)."""
+    setups: tuple[Literal[SETUPS], ...] | None = None
+    """Setups to train and test (default: the paper's four; flex is ours, beyond the
+    paper)."""
     seeds: int | None = None
     """Seeds R per setup (default: the budget's)."""
     seed_groups: int | None = None
@@ -241,6 +244,12 @@ class Overrides:
     """Shape of the reward's keep-right penalty in training and every test (IDM/MOBIL
     scored alike): 0 from the position alone, 1 "keep right unless overtaking"
     (EnvParams.keep_right_rule; default: the budget's)."""
+    density_min: float | None = None
+    """Lowest traffic density of training, vehicles / km / lane (EnvParams.density_min;
+    default: the budget's, 3 at the paper budget); the claims' "training range" follows."""
+    density_max: float | None = None
+    """Highest traffic density of training (EnvParams.density_max; default: the budget's,
+    8 at the paper budget)."""
 
     def apply(self, sweep: Sweep) -> Sweep:
         given = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
@@ -248,6 +257,8 @@ class Overrides:
         env = {k: given.pop(k) for k in ENV_FIELDS if k in given}
         if env:
             train["env"] = sweep.train.env.replace(**env)
+        if "density_max" in env:  # arrays large enough for the densest training traffic
+            train["sim"] = sized_for(sweep.train.sim, [env["density_max"]])
         setups = given.get("setups", sweep.setups)
         if "shipped" in given:
             given["shipped"] = shipped_setups(setups) if given["shipped"] else ()
@@ -257,4 +268,4 @@ class Overrides:
 
 
 TRAIN_FIELDS = ("seeds", "episodes", "episode_steps", "eval_every", "traffic")  # Sweep.train
-ENV_FIELDS = ("keep_right_rule",)  # Sweep.train.env
+ENV_FIELDS = ("keep_right_rule", "density_min", "density_max")  # Sweep.train.env

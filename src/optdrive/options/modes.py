@@ -4,9 +4,10 @@ A `Mode` is everything that differs between the ways to drive: the master action
 the options it may choose (Safe is evaluated for these only), which choices are open, and
 how a master action becomes the low-level action. Everything else (the hierarchy, the
 learners, Gymnasium, the benchmarks, the CLI, the experiments) takes a Mode from `MODES`
-and asks it; nothing outside this module branches on a mode's name. A fifth way to drive
-is one new subclass registered with `register_mode` (and a learner for it in
-`agents.registry`).
+and asks it; nothing outside this module branches on a mode's name. Beside the paper's
+four (`PAPER_MODES`) it holds one of ours, `flex` (hybrid with interrupting lateral
+options); another is one new subclass registered with `register_mode` (and a learner for
+it in `agents.registry`).
 
 A master action is stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int in
 [0, n_choices)) (the replay buffer's and Gymnasium's format); `Mode.master` turns the pair
@@ -15,6 +16,7 @@ into what `HierarchicalEnv.step` takes:
   options     C = 0, n = 6   o ()                   one option for both directions
   combined    C = 0, n = 16  a () = 4 i_v + i_d     (O_v[i_v], O_d[i_d])
   hybrid      C = 1, n = 4   (x_v (), i_d ())       Delta-v through sigma_pwl, O_d[i_d]
+  flex        C = 1, n = 4   (x_v (), i_d ())       as hybrid, lateral options interruptible
 with O_v = LONGITUDINAL = (e, m, vd, vi) and O_d = LATERAL = (e, m, ll, lr). n is the size
 of the action mask (continuous: one always-open entry).
 """
@@ -144,6 +146,12 @@ class Mode:
         """Master action -> stored pair (a_cont (C,) float32, a_disc () int32)."""
         return jnp.zeros(0, jnp.float32), jnp.asarray(action, jnp.int32)
 
+    def learner_reward(self, reward, info):
+        """The reward the learner stores for a step (), from the environment's `reward` ()
+        and the step's info: the environment's own here; a mode may add a cost of its
+        interface (Flex: switching options) that the tests and metrics never see."""
+        return reward
+
     def random(self, key, mask):
         """A uniformly random master action: continuous parts uniform in [-1, 1], the
         discrete choice uniform over the open entries of mask (n_choices,) bool."""
@@ -268,13 +276,81 @@ class Hybrid(Mode):
         return jnp.reshape(jnp.asarray(x, jnp.float32), (1,)), jnp.asarray(pick, jnp.int32)
 
 
+def interrupting_choices(st: OptionStatus, prev, choices):
+    """As `open_choices`, with every available option open at every step, whether the
+    active one terminates or not (interrupting options, Sutton, Precup and Singh 1999, §6);
+    the active one stays open until it terminates: ((K,) open choices, terminates ())."""
+    choices = jnp.asarray(choices)
+    _, term = open_choices(st, prev, choices)
+    return st.available[choices] | ((choices == prev) & ~term), term
+
+
+def choose_interrupting(st: OptionStatus, prev, choices, pick):
+    """As `choose` over `interrupting_choices`: (chosen id (), overridden (), termination
+    reason of prev (), switched ()), switched where the pick replaced an active option that
+    had not terminated."""
+    choices = jnp.asarray(choices)
+    mask, term = interrupting_choices(st, prev, choices)
+    pick = jnp.clip(pick, 0, choices.shape[0] - 1)
+    ok = mask[pick]
+    chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
+    reason = jnp.where(prev < 0, core.CONTINUES, st.reason[jnp.maximum(prev, 0)])
+    reason = jnp.where(term & (prev >= 0), reason, core.CONTINUES)
+    switched = (prev >= 0) & ~term & (chosen != prev)
+    return chosen.astype(jnp.int32), ~ok, reason, switched
+
+
+@dataclass(frozen=True)
+class Flex(Hybrid):
+    """Hybrid with interrupting lateral options and a deliberation cost (beyond the paper).
+
+    As `Hybrid` (Delta-v through sigma_pwl, a lateral option O_d[i_d]), but every available
+    lateral option is open at every step, not only where the active one terminates: the
+    master may stop, reverse or resume a lane change at once (the paper's master holds the
+    ego between the lanes for seconds after a cut change, docs/results/README.md,
+    `lane_change_cuts/`). Each switch away from a lane change that has not terminated costs
+    `deliberation_cost` in the learner's stored reward only (Harb et al. 2018, "When waiting
+    is not an option"): the tests, metrics and benchmarks score the paper's reward. The
+    safety guarantee is the options' own: a lateral option starts only where Safe holds."""
+
+    deliberation_cost: float = 0.01
+    """Stored-reward cost (per switch) of interrupting an unfinished option; set before any
+    run to one step's typical margin between the drivers (~0.01 of a reward of ~0.95 a
+    step), so an interruption must buy at least that."""
+
+    def mask(self, st, active):
+        return interrupting_choices(st, active[1], _LAT)[0]
+
+    def low_level(self, refs, active, action):
+        x_v, pick = action
+        od, over, why_d, switched = choose_interrupting(
+            refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32)
+        )
+        x = jnp.stack([jnp.asarray(x_v, jnp.float32), 0.0])
+        dv = refs.env.action_to_reference(refs.sim, x, refs.params)[0]
+        active = jnp.stack([-jnp.ones((), jnp.int32), od])
+        info = {
+            "option_overridden": over,
+            "option_switched": switched,
+            "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
+        }
+        return refs.action(dv, refs.dd[od]), active, info
+
+    def learner_reward(self, reward, info):
+        return reward - self.deliberation_cost * info["option_switched"]
+
+
 CONTINUOUS = Continuous("continuous", 2, 1, ())
 OPTIONS = Options("options", 0, N_OPTIONS, tuple(range(N_OPTIONS)))
 COMBINED = Combined("combined", 0, len(LONGITUDINAL) * N_LAT, tuple(range(N_OPTIONS)))
 HYBRID = Hybrid("hybrid", 1, N_LAT, LATERAL)
+FLEX = Flex("flex", 1, N_LAT, LATERAL)
 
-MODES: dict[str, Mode] = {m.name: m for m in (CONTINUOUS, OPTIONS, COMBINED, HYBRID)}
-"""The registered modes by name: the paper's four, in its order, then any registered."""
+PAPER_MODES = (CONTINUOUS, OPTIONS, COMBINED, HYBRID)
+"""The paper's four ways to drive, in its order (what its claims are about)."""
+MODES: dict[str, Mode] = {m.name: m for m in (*PAPER_MODES, FLEX)}
+"""The registered modes by name: the paper's four, in its order, then ours (flex), then
+any registered."""
 
 
 def register_mode(mode: Mode) -> Mode:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from optdrive.agents.config import AgentConfig
-from optdrive.agents.registry import LEARNERS
+from optdrive.agents.registry import LEARNERS, SETUPS
 from optdrive.sim.config import (
     TRAFFIC_MIXES,
     EnvParams,
@@ -22,7 +22,7 @@ from optdrive.sim.config import (
     traffic_mix,
 )
 
-Setup = Literal["continuous", "options", "combined", "hybrid"]
+Setup = Literal[SETUPS]  # the built-in setups (a registered one is checked at run time)
 
 LEGACY_FIELDS = {"road": "sim", "n_vehicles": "sim", "density_min": "env", "density_max": "env"}
 """Flat fields of configs written before TrainConfig held a SimConfig and an EnvParams."""
@@ -34,7 +34,8 @@ class TrainConfig:
 
     setup: Setup = "hybrid"
     """Master-action interface and learner: continuous (STD3), options (intra-option
-    DQN), combined (DQN over option pairs) or hybrid (P-DQN)."""
+    DQN), combined (DQN over option pairs), hybrid (P-DQN), or flex (P-DQN over
+    interrupting lateral options; beyond the paper)."""
     seeds: int = 10
     """Seeds R trained side by side (vmapped in one program)."""
     seed: int = 0

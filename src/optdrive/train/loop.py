@@ -145,7 +145,7 @@ class Trainer:
                 "obs": obs,
                 "a_cont": a[0],
                 "a_disc": a[1],
-                "reward": r,
+                "reward": he.mode.learner_reward(r, info),
                 "next_obs": obs2,
                 "terminated": term,
                 "next_mask": info["action_mask"],

@@ -18,6 +18,7 @@ COLORS = {
     "options": "tab:orange",
     "combined": "tab:green",
     "hybrid": "tab:red",
+    "flex": "tab:purple",
     "idm": "tab:gray",
 }
 
