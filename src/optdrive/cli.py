@@ -445,11 +445,15 @@ def seeds(cmd: Seeds) -> dict:
 class Ablate:
     """Run the whole protocol under each variant of a named ablation (experiments.ablation:
     'choices' sets the paper-silent traffic mix and keep-right penalty to their plain
-    defaults beside today's), test every seed of each, and write OUT/results.json and
-    OUT/report.md with the variants' claims side by side. Resumable, as `reproduce`."""
+    defaults beside today's; 'levers' trains flex and denser traffic, beyond the paper),
+    test every seed of each, and write OUT/results.json and OUT/report.md with the
+    variants' claims side by side. Resumable, as `reproduce`."""
 
-    ablation: tyro.conf.Positional[Literal["choices"]]
+    ablation: tyro.conf.Positional[Literal["choices", "levers"]]
     """The ablation (experiments.ablation.ABLATIONS)."""
+    only: tuple[str, ...] = ()
+    """Run only these variants (default: all); the tables then list the variants not yet
+    run as missing."""
     out: Path = Path("runs/ablation")
     """Output folder; each variant in OUT/<variant>."""
     budget: Literal["quick", "paper", "tiny"] = "paper"
@@ -471,7 +475,7 @@ def ablate(cmd: Ablate) -> dict:
 
     result = ablation.run(
         cmd.ablation, cmd.out, cmd.budget, cmd.change, cmd.workers, cmd.compile_cache,
-        print, cmd.allow_code_change,
+        print, cmd.allow_code_change, cmd.only,
     )  # fmt: skip
     print(f"wrote {cmd.out / 'results.json'} and {cmd.out / 'report.md'}")
     return result

@@ -72,9 +72,26 @@ def test_write_puts_each_variants_rows_side_by_side(tmp_path):
 
 
 def test_write_names_what_is_missing(tmp_path):
-    with pytest.raises(ValueError, match="ours/results.json: missing"):
+    with pytest.raises(ValueError, match="no variant of 'choices' has finished"):
         ablation.write(tmp_path, "choices", "paper", Overrides())
     (tmp_path / "ours").mkdir()
     (tmp_path / "ours" / "results.json").write_text("{}")
     with pytest.raises(ValueError, match="no per-seed tests; run `optdrive test-seeds"):
         ablation.write(tmp_path, "choices", "paper", Overrides())
+    data, _ = _results(np.random.default_rng(2), 0.0, HOLDS)
+    (tmp_path / "ours" / "results.json").write_text(json.dumps(data))
+    res = ablation.write(tmp_path, "choices", "paper", Overrides())
+    assert [v["name"] for v in res["variants"]] == ["ours"] and res["missing"] == ["plain"]
+    assert "- **plain**: not run yet" in (tmp_path / "report.md").read_text()
+
+
+def test_levers_train_flex_and_dense_traffic_and_test_beyond_it(tmp_path):
+    base = Overrides(episodes=100)
+    got = {v.name: ablation.variant_overrides(base, v) for v in ablation.variants("levers")}
+    assert got["dense"].setups == ("hybrid",) and got["dense"].density_max == 16.0
+    assert got["interrupt"].setups == ("flex",) and got["interrupt"].density_max is None
+    assert got["flex_dense"].setups == ("flex",) and got["flex_dense"].density_max == 16.0
+    assert all(max(o.test_densities) > 16.0 for o in got.values())  # a density never trained
+    with pytest.raises(ValueError, match=r"only=\['nope'\]: not variants of 'levers'"):
+        ablation.run("levers", tmp_path, "paper", base, only=("nope",))
+    assert not any(tmp_path.iterdir())  # refused before anything was written

@@ -31,6 +31,9 @@ class Variant:
     says: str
 
 
+BEYOND_DENSITIES = (1.0, 3.0, 5.0, 8.0, 12.0, 16.0, 24.0)
+"""The paper's test densities and one beyond every training range (vehicles / km / lane)."""
+
 ABLATIONS: dict[str, tuple[Variant, ...]] = {
     # the two choices the paper leaves open that were set after a run revealed their
     # effect (experiments.choices): at their plain defaults against today's values
@@ -46,6 +49,28 @@ ABLATIONS: dict[str, tuple[Variant, ...]] = {
             {"traffic": "mixed", "keep_right_rule": 0.0},
             "both at the simulator's plain defaults: the 'mixed' traffic and "
             "keep_right_rule = 0 (the penalty from the lateral position alone)",
+        ),
+    ),
+    # issue 41's levers for a driver beyond the paper's four, each on its own, then
+    # together; the baseline is hybrid in choices/ours (same budget, traffic and test
+    # episodes). Each adds a test density never trained on (24 veh/km/lane).
+    "levers": (
+        Variant(
+            "dense",
+            {"setups": ("hybrid",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
+            "hybrid trained in traffic of 3-16 vehicles / km / lane (the tests' range) instead "
+            "of 3-8",
+        ),
+        Variant(
+            "interrupt",
+            {"setups": ("flex",), "test_densities": BEYOND_DENSITIES},
+            "flex: hybrid with interrupting lateral options and a deliberation cost, trained "
+            "in 3-8 vehicles / km / lane",
+        ),
+        Variant(
+            "flex_dense",
+            {"setups": ("flex",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
+            "flex trained in 3-16 vehicles / km / lane: both levers",
         ),
     ),
 }
@@ -69,9 +94,11 @@ def variant_overrides(base: Overrides, variant: Variant) -> Overrides:
 def run(
     name: str, out: Path, budget: str, base: Overrides, workers: int = 0,
     compile_cache: str = "", echo=print, allow_code_change: bool = False,
+    only: tuple[str, ...] = (),
 ) -> dict:  # fmt: skip
-    """Run (or resume) every variant of ablation `name` into out/<variant>, test every
-    seed, redraw each report, then write out/results.json and out/report.md."""
+    """Run (or resume) every variant of ablation `name` (or those named in `only`) into
+    out/<variant>, test every seed, redraw each report, then write out/results.json and
+    out/report.md over the variants whose folders are finished."""
     from optdrive.experiments import budget_sweep
     from optdrive.experiments.report import redraw
     from optdrive.experiments.seeds import run_test_seeds
@@ -79,7 +106,13 @@ def run(
 
     out = Path(out)
     vs = variants(name)
+    unknown = sorted(set(only) - {v.name for v in vs})
+    if unknown:
+        raise ValueError(f"only={unknown}: not variants of {name!r} ({[v.name for v in vs]})")
     sweeps = [variant_overrides(base, v).apply(budget_sweep(budget)) for v in vs]  # all checked
+    if only:
+        keep = [i for i, v in enumerate(vs) if v.name in only]
+        vs, sweeps = [vs[i] for i in keep], [sweeps[i] for i in keep]
     cache = None if compile_cache == "none" else compile_cache
     for v, sweep in zip(vs, sweeps, strict=True):
         echo(f"ablation {name}: variant {v.name} ({v.says})")
@@ -96,17 +129,23 @@ def write(out: Path, name: str, budget: str, base: Overrides) -> dict:
     from optdrive.train.checkpoint import atomic_write_text
 
     out = Path(out)
-    rows = []
+    rows, missing = [], []
     for v in variants(name):
         path = out / v.name / "results.json"
         if not path.exists():
-            raise ValueError(f"{path}: missing; run `optdrive ablate {name}` to make it")
+            missing.append(v.name)
+            continue
         data = json.loads(path.read_text())
         if "seeds" not in data:
             raise ValueError(f"{path}: no per-seed tests; run `optdrive test-seeds {path.parent}`")
         rows.append(summarise(v, data))
     given = {k: x for k, x in dataclasses.asdict(base).items() if x is not None}
+    if not rows:
+        raise ValueError(
+            f"{out}: no variant of {name!r} has finished; run `optdrive ablate {name}`"
+        )
     result = {"ablation": name, "budget": budget, "flags": given, "variants": rows}
+    result["missing"] = missing  # variants not run yet (`optdrive ablate NAME --only ...`)
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(out / "report.md", render(result))
     return result
@@ -173,7 +212,9 @@ def render(result: dict) -> str:
         f"{result['ablation']} --budget {result['budget']}{' ' + flags if flags else ''}`.",
         "",
     ]
-    out += [f"- **{v['name']}** (`{v['folder']}/`): {v['says']}." for v in vs] + [""]
+    out += [f"- **{v['name']}** (`{v['folder']}/`): {v['says']}." for v in vs]
+    out += [f"- **{m}**: not run yet (missing from the tables)." for m in result["missing"]]
+    out += [""]
     out += [
         "## Claims",
         "",
