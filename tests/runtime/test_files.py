@@ -79,3 +79,14 @@ def test_without_the_hold_the_write_is_cut(tmp_path, write):
     out = _spawn(code, tmp_path / "out.bin")
     assert out.stdout.splitlines() == ["interrupted after the write", "still here"], out
     assert list(tmp_path.iterdir()) == []  # the interrupt cut it: no file, no temporary
+
+
+def test_read_json_names_the_file_and_what_to_do(tmp_path):
+    from optdrive.runtime.files import read_json
+
+    good, bad = tmp_path / "good.json", tmp_path / "bad.json"
+    good.write_text('{"a": [1, 2]}')
+    bad.write_text('{"a": ')
+    assert read_json(good) == {"a": [1, 2]}
+    with pytest.raises(ValueError, match=r"bad\.json: unreadable unit result \(.*\); redo it"):
+        read_json(bad, "unit result", "; redo it")

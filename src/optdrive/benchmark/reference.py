@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from optdrive.benchmark import suite as suites
+from optdrive.runtime.files import read_json
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "reference"
 """Where the shipped scorecards live."""
@@ -33,10 +34,7 @@ def load_reference(suite: str, root: Path | None = None) -> dict | None:
     path = reference_path(suite, root)
     if not path.exists():
         return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: unreadable reference scorecard ({e})") from None
+    return read_json(path, "reference scorecard")
 
 
 def task_fingerprints(tasks) -> dict[str, str]:

@@ -18,6 +18,7 @@ from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.units import load_traces, run_dir
 from optdrive.options.core import LATERAL, LONGITUDINAL, OPTION_NAMES
 from optdrive.rollout import metrics as M
+from optdrive.runtime.files import read_json
 from optdrive.train.logs import read_csv
 
 DENSITY_METRICS = {
@@ -1002,10 +1003,7 @@ def redraw(out: Path) -> dict:
     path = Path(out) / "results.json"
     if not path.exists():
         raise ValueError(f"{out}: no results.json to redraw the report from")
-    try:
-        data = _nan(json.loads(path.read_text()))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: unreadable ({e})") from None
+    data = _nan(read_json(path))
     missing = [k for k in RESULTS_KEYS if k not in data] if isinstance(data, dict) else None
     if missing is None or missing:
         raise ValueError(f"{path}: not a reproduction's results (no {missing or 'object'})")

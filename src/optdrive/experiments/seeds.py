@@ -51,6 +51,7 @@ import numpy as np
 
 from optdrive.experiments.config import IDM, Sweep
 from optdrive.experiments.units import TRAIN_DIR, load_sweep, run_dir, select
+from optdrive.runtime.files import read_json
 
 SEEDS_DIR = "seeds"
 WHICH = ("selected", "final")
@@ -475,10 +476,7 @@ def load(out: Path) -> dict:
         return {}
     got = {}
     for p in sorted(folder.glob("*.json")):
-        try:
-            got[p.stem] = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{p}: unreadable ({e}); delete it and rerun test-seeds") from None
+        got[p.stem] = read_json(p, hint="; delete it and rerun test-seeds")
     return got
 
 

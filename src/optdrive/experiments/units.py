@@ -24,6 +24,7 @@ from pathlib import Path
 
 from optdrive.experiments.config import IDM, Sweep, Unit
 from optdrive.experiments.provenance import code_commit
+from optdrive.runtime.files import read_json
 
 UNIT_DIR, TRAIN_DIR, TEST_DIR, GIF_DIR = "units", "train", "tests", "gifs"
 
@@ -71,12 +72,7 @@ def finished(out: Path, unit: Unit) -> dict | None:
     path = marker(out, unit)
     if not path.exists():
         return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(
-            f"{path}: unreadable unit result ({e}); delete it to redo the unit"
-        ) from None
+    return read_json(path, "unit result", "; delete it to redo the unit")
 
 
 def host() -> dict:

@@ -2,11 +2,13 @@
 
 A reader (or a run that dies mid-write) never sees a half-written file: the target is
 either the old file or the complete new one. Used for videos, checkpoints and run logs.
+And the one way to read back a JSON file with an error that names it (`read_json`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -47,3 +49,12 @@ def write_synced(path, write, suffix: str = "") -> None:
 
 def atomic_write_text(path, text: str) -> None:
     write_synced(path, lambda f: f.write(text.encode()))
+
+
+def read_json(path, what: str = "", hint: str = ""):
+    """The JSON document in `path`; a ValueError naming the file (and what it should be)
+    where it does not parse, followed by `hint` (what to do about it)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: unreadable{' ' + what if what else ''} ({e}){hint}") from None
