@@ -128,7 +128,8 @@ CHOICES = (
         run="diagnosis/ and diagnosis_traffic/ (runs/exp17: options, 3 seeds x 200 "
         "episodes, mixed against varied) and runs/exp17c (3 seeds x 1e6 steps after the "
         "lane-change fix); the default since 840882b (2026-12-18); the folders are in git "
-        "at 02a35a6",
+        "at 02a35a6; what it buys, both choices at their defaults against ours at 10 seeds "
+        "x 100 episodes: docs/results/ablation_choices/ (`optdrive ablate choices`)",
         value=_traffic,
     ),
     Choice(
@@ -147,7 +148,8 @@ CHOICES = (
         decided=AFTER,
         run="paper_rule0/ (the full protocol under 0), diagnosis_blocked/ and "
         "keep_right_rule/ (runs/kr0, runs/kr1: options, 3 seeds x 100 episodes, side by "
-        "side); the default since 52fecbb (2026-12-22); the folders are in git at 02a35a6",
+        "side); the default since 52fecbb (2026-12-22); the folders are in git at 02a35a6; "
+        "what it buys: docs/results/ablation_choices/ (`optdrive ablate choices`)",
         value=lambda sw: f"{_train(sw, 'env', 'keep_right_rule'):g}",
     ),
     Choice(
