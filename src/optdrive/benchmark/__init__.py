@@ -3,6 +3,7 @@
     from optdrive import benchmark
     result = benchmark.score("hybrid", "smoke")            # a shipped policy
     result = benchmark.score(my_fn, "full", mode="options") # a batched NumPy callable
+    result = benchmark.score(benchmark.from_policy(policy, params), "smoke")  # a JAX policy
     print(benchmark.table(result))
 
 suite.py (the tasks, SUITE_VERSION), agents.py (what can be scored and the callable's
@@ -10,7 +11,14 @@ signature), drive.py (the compiled and the vector-env paths), scoring.py (the fi
 their intervals), reference.py (the shipped scorecards), report.py (table, figure).
 """
 
-from optdrive.benchmark.agents import Agent, from_callable, from_run, from_sb3, policy_callable
+from optdrive.benchmark.agents import (
+    Agent,
+    from_callable,
+    from_policy,
+    from_run,
+    from_sb3,
+    policy_callable,
+)
 from optdrive.benchmark.reference import load_reference, write_reference
 from optdrive.benchmark.report import figure, table
 from optdrive.benchmark.scoring import score
@@ -23,6 +31,7 @@ __all__ = [
     "Task",
     "figure",
     "from_callable",
+    "from_policy",
     "from_run",
     "from_sb3",
     "get_suite",

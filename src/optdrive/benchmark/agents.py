@@ -5,6 +5,8 @@ episodes into one program per task group: `rollout.rollouts`) or a NumPy callabl
     fixed("idm")                       the IDM/MOBIL reference ego (rollout.fixed_policy)
     pretrained("hybrid")               a shipped policy (train.pretrained.load_pretrained)
     from_run("runs/hybrid", "best")    a trained run directory (train.trained.TrainedRun)
+    from_policy(policy, params)        a JAX policy of your own (rollout.Policy), compiled
+                                       with the task's episodes like the shipped ones
     from_callable(fn, "hybrid")        a NumPy callable, batched over the task's episodes
     from_sb3("model.zip", "PPO")       a Stable-Baselines3 model (the optional 'sb3'
                                        extra), through its predict
@@ -47,7 +49,7 @@ class Agent:
     make_policy(env) -> rollout Policy (the compiled path), with policy_params its
     params; or act: the NumPy callable (module docstring), stepped through the vector
     env. obs_size: the observation length it expects (None: any). kind: fixed,
-    pretrained, run, callable or sb3 (what `describe` reports)."""
+    pretrained, run, policy, callable or sb3 (what `describe` reports)."""
 
     name: str
     mode: Mode
@@ -104,6 +106,22 @@ def from_run(path, which: str = "best") -> Agent:
     if not (path / "config.json").exists():
         raise ValueError(f"run={path}: not a run directory (no config.json)")
     return from_trained(TrainedRun.load(path, which), f"{path} ({which})", "run")
+
+
+def from_policy(policy: Policy, params=None, name: str = "policy", obs_size=None) -> Agent:
+    """A JAX policy (`rollout.Policy`: a `mode` and a pure act(key, state, obs, params,
+    env_params)) with its parameters `params`, driven inside the compiled rollout: e.g. a
+    network trained in JAX, without a round trip through NumPy at every step. The
+    benchmark's probe recomputes its action with a fixed key, so the safety layer's change
+    is exact for a deterministic policy (a greedy or mean action)."""
+    if not callable(getattr(policy, "act", None)) or not hasattr(policy, "mode"):
+        raise ValueError(
+            f"policy={policy!r}: needs a mode and act(key, state, obs, params, env_params) "
+            "(optdrive.rollout.Policy)"
+        )
+    return Agent(
+        name, get_mode(policy.mode), "policy", lambda env: policy, params, obs_size=obs_size
+    )
 
 
 def from_callable(fn: Callable, mode: Mode | str, name: str = "callable", obs_size=None):
@@ -262,6 +280,7 @@ __all__ = [
     "action_of_pair",
     "fixed",
     "from_callable",
+    "from_policy",
     "from_run",
     "from_sb3",
     "from_trained",
