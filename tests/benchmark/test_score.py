@@ -1,6 +1,7 @@
 """The benchmark's figures: intervals, the safety layer's change, jerk, the per-task and
 overall figures on hand-made traces; agents and the CLI's errors."""
 
+import json
 import math
 import sys
 from types import SimpleNamespace
@@ -180,3 +181,77 @@ def test_score_bad_input_is_one_line_naming_it(args, message, capsys):
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and err.startswith("optdrive score: error: ")
     assert message in err and "\n" not in err
+
+
+def test_a_jax_policy_is_an_agent_of_the_compiled_path():
+    from optdrive.rollout import ZeroPolicy
+
+    a = agents.from_policy(ZeroPolicy(), None, "zero", obs_size=66)
+    assert a.compiled and a.mode.name == "continuous" and a.kind == "policy"
+    assert a.describe() == {"name": "zero", "kind": "policy", "mode": "continuous"}
+    assert agents.resolve(a, "continuous") is a
+    with pytest.raises(ValueError, match="policy=.*: needs a mode and act"):
+        agents.from_policy(lambda obs: obs)
+
+
+def _fields(d, at=""):
+    """The key paths of a nested dict (what a score's JSON holds, not its values)."""
+    out = set()
+    for k, v in d.items():
+        out.add(f"{at}.{k}")
+        if isinstance(v, dict):
+            out |= _fields(v, f"{at}.{k}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def ppo_zip(tmp_path_factory):
+    """A PPO model saved by a tiny run through the SB3 adapter (continuous mode)."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from optdrive.sb3 import make_vec_env
+    from optdrive.sim import EnvParams
+
+    venv = make_vec_env(2, mode="continuous", params=EnvParams(max_steps=20))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(32)
+    path = tmp_path_factory.mktemp("sb3") / "model.zip"
+    model.save(path)
+    venv.close()
+    return path
+
+
+@pytest.mark.slow  # trains a tiny PPO, scores it (vector env) and a shipped policy (compiled)
+def test_score_of_a_real_sb3_model_has_the_fields_of_a_shipped_policys(ppo_zip, capsys):
+    main(["score", "--sb3", str(ppo_zip), "--algo", "PPO", "--suite", "smoke", "--json"])
+    sb3 = json.loads(capsys.readouterr().out)
+    main(["score", "--pretrained", "hybrid", "--suite", "smoke", "--json"])
+    shipped = json.loads(capsys.readouterr().out)
+    assert _fields(sb3) == _fields(shipped)
+    assert sb3["agent"] == {"name": "PPO model.zip", "kind": "sb3", "mode": "continuous"}
+    assert list(sb3["tasks"]) == [t.name for t in get_suite("smoke")]
+    for k in ("suite", "suite_version", "fingerprint", "safety_layer"):
+        assert sb3[k] == shipped[k], k
+    assert sb3["overall"]["collisions"] == 0 and sb3["overall"]["steps"] > 0
+    # the continuous part was measured against the physical bounds: a change rate
+    assert 0.0 <= sb3["overall"]["change_rate"] <= 1.0
+
+
+@pytest.mark.slow  # trains a tiny PPO (the fixture) and a CartPole model
+def test_an_sb3_model_of_another_action_space_is_one_line_naming_it(ppo_zip, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    cases = [
+        (["--sb3", str(ppo_zip), "--mode", "options"], "mode='options': the model's action space"),
+        (["--sb3", str(tmp_path / "none.zip")], "no such model file"),
+    ]
+    cartpole = tmp_path / "cartpole.zip"
+    PPO("MlpPolicy", "CartPole-v1", device="cpu").save(cartpole)
+    cases.append((["--sb3", str(cartpole)], "action space Discrete(2) is no mode's"))
+    for args, message in cases:
+        with pytest.raises(SystemExit) as e:
+            main(["score", *args, "--algo", "PPO", "--suite", "smoke"])
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and err.startswith("optdrive score: error: "), err
+        assert message in err and "\n" not in err, err
