@@ -1,5 +1,6 @@
 """The README's Python examples run as written (each in a fresh interpreter)."""
 
+import importlib.util
 import re
 import subprocess
 import sys
@@ -21,6 +22,8 @@ def test_the_readme_has_its_examples():
 @pytest.mark.parametrize("block", range(len(BLOCKS)))
 def test_a_readme_example_runs(block, tmp_path):
     code = BLOCKS[block]
+    if "stable_baselines3" in code and importlib.util.find_spec("stable_baselines3") is None:
+        pytest.skip("needs the sb3 extra (pip install -e '.[sb3]')")
     done = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=900
     )
