@@ -2,7 +2,7 @@
 
     pip install -e ".[sb3]"
     python examples/sb3_ppo.py                          # OUT/model.zip, then the smoke table
-    python examples/sb3_ppo.py --timesteps 4096 --out /tmp/ppo --json   # OUT/score.json too
+    python examples/sb3_ppo.py --timesteps 4096 --out runs/sb3_small --json   # OUT/score.json too
 
 It trains PPO (a Gaussian MLP policy) in the continuous mode, x in [-1, 1]^2 mapped onto
 the safety bounds, through `optdrive.sb3.SB3VecEnv` (SB3's VecEnv over the batched
