@@ -86,7 +86,7 @@ class SB3VecEnv(VecEnv):
             )
         self.venv = venv
         self._actions = None
-        self._reset_options: dict = {}
+        self._next_options: dict = {}  # not _reset_options: a VecEnv method
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
 
     @property
@@ -99,10 +99,10 @@ class SB3VecEnv(VecEnv):
         """Reset all envs: with the seeds of the last seed() (then forgotten) and the options
         of the last set_options(). Returns obs (B, obs_size) float32."""
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-        obs, info = self.venv.reset(seed=seeds, options=self._reset_options or None)
+        obs, info = self.venv.reset(seed=seeds, options=self._next_options or None)
         self.reset_infos = self._with_masks(_rows(info, self.num_envs))
         self._reset_seeds()
-        self._reset_options = {}
+        self._next_options = {}
         return obs
 
     def step_async(self, actions) -> None:
@@ -144,7 +144,7 @@ class SB3VecEnv(VecEnv):
                 f"options: one dict for all {self.num_envs} envs (they are one vector env, "
                 f"with one set of reset options), got {type(options).__name__}"
             )
-        self._reset_options = dict(options or {})
+        self._next_options = dict(options or {})
 
     def action_masks(self) -> np.ndarray:
         """(B, n) bool: the open master choices of every env now (continuous: (B, 1) True)."""
