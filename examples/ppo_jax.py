@@ -2,7 +2,7 @@
 the benchmark.
 
     python examples/ppo_jax.py                       # OUT/params.msgpack, then the smoke table
-    python examples/ppo_jax.py --timesteps 16384 --out runs/ppo_jax_small --json   # + OUT/score.json
+    python examples/ppo_jax.py --timesteps 16384 --out runs/ppo_jax_small --json  # + score.json
 
 The recipe of PureJaxRL (Lu et al. 2022, "Discovered policy optimisation"): the envs are
 the pure `optdrive.Env` under vmap (`Env.step_batch`, which also auto-resets), a rollout
