@@ -69,6 +69,7 @@ def test_combined_mask_when_only_the_longitudinal_option_terminates():
     assert not mask[[0, 1, 3], :].any()
 
 
+@pytest.mark.slow  # compiles its own env programs
 def test_flex_interrupts_a_running_lane_change_and_hybrid_does_not():
     """Mid lane change (lane 0 -> 1, not terminated): hybrid keeps only the running option
     open, flex every available one; reversing it is a switch, which costs the learner's
