@@ -435,3 +435,15 @@ def test_the_command_needs_a_trained_sweep_folder(tmp_path, capsys):
     (out / "train" / "options-g0" / "final.npz").unlink()
     with pytest.raises(ValueError, match="no final.npz"):
         S.run_test_seeds(out)
+
+
+def test_compact_keeps_float32_values_and_everything_else():
+    from optdrive.experiments.seeds import compact
+
+    xs = np.random.default_rng(0).normal(0, 100, 1000).astype(np.float32)
+    doc = {"a": [*map(float, xs), 3, "s", True, None], "b": {"c": (1e-12 / 3, 12345.678901234)}}
+    got = compact(doc)
+    np.testing.assert_array_equal(np.float32(got["a"][:1000]), xs)  # float32 read back exactly
+    assert got["a"][1000:] == [3, "s", True, None] and isinstance(got["a"][1000], int)
+    assert got["b"]["c"] == [pytest.approx(1e-12 / 3, rel=1e-8), 12345.6789]
+    assert len(json.dumps(got)) < len(json.dumps(doc))

@@ -388,8 +388,21 @@ def run_job(out: str, name: str, which: str, compile_cache: str | None = None) -
     doc["wall_s"] = time.perf_counter() - t0
     path = seeds_file(out, name)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(doc))
+    atomic_write_text(path, json.dumps(compact(doc)))
     return {"policy": name, "wall_s": doc["wall_s"]}
+
+
+def compact(x, digits: int = 9):
+    """`x` (JSON-able) with every float to `digits` significant digits. The traces are
+    float32, which 9 digits give back exactly and JSON otherwise spells with up to 17
+    (the per-episode files of a 10-seed run were nearly twice as large)."""
+    if isinstance(x, float):
+        return float(f"{x:.{digits}g}")
+    if isinstance(x, dict):
+        return {k: compact(v, digits) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [compact(v, digits) for v in x]
+    return x
 
 
 def _slice(tr, k: int):
