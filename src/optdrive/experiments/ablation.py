@@ -21,14 +21,23 @@ from pathlib import Path
 import numpy as np
 
 from optdrive.experiments.config import IDM, Overrides
+from optdrive.runtime.files import read_json
 
 
 @dataclass(frozen=True)
 class Variant:
     name: str
     changes: dict
-    """Overrides fields -> values (an empty dict: the budget as it is)."""
+    """Overrides fields -> values (an empty dict: the budget as it is); its "setups" also
+    says which setups the tables show."""
     says: str
+    source: str = ""
+    """A finished run to read instead of running this variant (a folder relative to the
+    ablation's output folder, e.g. another ablation's variant); '' runs it into
+    OUT/<name>."""
+
+    def folder(self, out: Path) -> Path:
+        return Path(out) / (self.source or self.name)
 
 
 BEYOND_DENSITIES = (1.0, 3.0, 5.0, 8.0, 12.0, 16.0, 24.0)
@@ -55,6 +64,13 @@ ABLATIONS: dict[str, tuple[Variant, ...]] = {
     # together; the baseline is hybrid in choices/ours (same budget, traffic and test
     # episodes). Each adds a test density never trained on (24 veh/km/lane).
     "levers": (
+        Variant(
+            "hybrid",
+            {"setups": ("hybrid",)},
+            "the baseline: hybrid at today's settings, read from ablation_choices/ours (the "
+            "same budget, traffic and test episodes; no test at 24)",
+            source="../ablation_choices/ours",
+        ),
         Variant(
             "dense",
             {"setups": ("hybrid",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
@@ -110,13 +126,12 @@ def run(
     if unknown:
         raise ValueError(f"only={unknown}: not variants of {name!r} ({[v.name for v in vs]})")
     sweeps = [variant_overrides(base, v).apply(budget_sweep(budget)) for v in vs]  # all checked
-    if only:
-        keep = [i for i, v in enumerate(vs) if v.name in only]
-        vs, sweeps = [vs[i] for i in keep], [sweeps[i] for i in keep]
+    keep = [i for i, v in enumerate(vs) if (v.name in only or not only) and not v.source]
+    vs, sweeps = [vs[i] for i in keep], [sweeps[i] for i in keep]  # borrowed ones are read
     cache = None if compile_cache == "none" else compile_cache
     for v, sweep in zip(vs, sweeps, strict=True):
         echo(f"ablation {name}: variant {v.name} ({v.says})")
-        folder = out / v.name
+        folder = v.folder(out)
         reproduce(sweep, folder, "local", None, workers, echo, cache, False, allow_code_change)
         own = str(folder.resolve() / ".jax_cache") if cache == "" else cache  # the sweep's
         run_test_seeds(folder, workers, "selected", own, echo)
@@ -129,69 +144,114 @@ def write(out: Path, name: str, budget: str, base: Overrides) -> dict:
     from optdrive.train.checkpoint import atomic_write_text
 
     out = Path(out)
-    rows, missing = [], []
+    found, missing = [], []
     for v in variants(name):
-        path = out / v.name / "results.json"
+        path = v.folder(out) / "results.json"
         if not path.exists():
             missing.append(v.name)
             continue
-        data = json.loads(path.read_text())
+        data = read_json(path)
         if "seeds" not in data:
             raise ValueError(f"{path}: no per-seed tests; run `optdrive test-seeds {path.parent}`")
-        rows.append(summarise(v, data))
-    given = {k: x for k, x in dataclasses.asdict(base).items() if x is not None}
-    if not rows:
+        found.append((v, data))
+    if not found:
         raise ValueError(
             f"{out}: no variant of {name!r} has finished; run `optdrive ablate {name}`"
         )
+    # the margins compare across variants over the densities every variant was tested at
+    common = sorted(set.intersection(*(set(d["sweep"]["test_densities"]) for _, d in found)))
+    rows = [summarise(v, d, common) for v, d in found]
+    given = {k: x for k, x in dataclasses.asdict(base).items() if x is not None}
     result = {"ablation": name, "budget": budget, "flags": given, "variants": rows}
+    result["common_densities"] = common
     result["missing"] = missing  # variants not run yet (`optdrive ablate NAME --only ...`)
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(out / "report.md", render(result))
     return result
 
 
-def margins(data: dict) -> dict:
-    """Per setup: its margin over IDM/MOBIL (mean over the test densities, and at each),
+def margins(data: dict, setups=None, over=None) -> dict:
+    """Per setup (of `setups`, default all the run trained): its margin over IDM/MOBIL (mean
+    over the densities `over`, default all it was tested at, and at each test density),
     mean over seeds with a 95 % interval, paired on the common episode keys."""
     from optdrive.experiments.claims import Resampler, bootstrap_mean
 
     seeds = data["seeds"]
+    dens = [float(x) for x in data["sweep"]["test_densities"]]
+    cols = [dens.index(float(x)) for x in (dens if over is None else over)]
     idm = np.asarray(seeds[IDM]["reward_mean"], np.float64)  # (densities,)
     r, res = Resampler(), {}
-    for setup in data["sweep"]["setups"]:
+    for setup in setups or data["sweep"]["setups"]:
         per = np.asarray([s["density"]["reward_mean"] for s in seeds[setup]["seeds"]]) - idm
-        mean, ci = bootstrap_mean(per.mean(axis=1), setup, r)
+        mean, ci = bootstrap_mean(per[:, cols].mean(axis=1), setup, r)
         by = [bootstrap_mean(per[:, i], setup, r) for i in range(per.shape[1])]
         res[setup] = {
             "mean": mean,
             "interval": ci,
+            "over": [dens[i] for i in cols],
             "n_seeds": len(per),
+            "densities": dens,
             "by_density": [{"mean": m, "interval": c} for m, c in by],
             "seeds_above_idm": [int((per[:, i] > 0).sum()) for i in range(per.shape[1])],
         }
     return res
 
 
-def summarise(v: Variant, data: dict) -> dict:
+def driving(data: dict, setups) -> dict:
+    """Per setup, over all its seeds' tests: the lane-change time (s; mean and std pooled
+    over every change at the test densities, cut ones included) and the RMS jerk on the
+    overtaking benchmark (m/s^3, mean over seeds with a 95 % interval)."""
+    from optdrive.experiments.claims import Resampler, bootstrap_mean
+
+    r, res = Resampler(), {}
+    for setup in setups:
+        per = data["seeds"][setup]["seeds"]
+        n = sum(s["lane_changes"]["count"] for s in per)
+        total = sum(s["lane_changes"]["sum"] for s in per)
+        sq = sum(s["lane_changes"]["sumsq"] for s in per)
+        mean = total / n if n else None  # None: no lane change in any test
+        std = float(np.sqrt(max(sq / n - mean**2, 0.0))) if n else None
+        jerk, ci = bootstrap_mean(np.asarray([s["overtaking"]["rms_jerk"] for s in per]), setup, r)
+        over = [s["lane_changes"]["overshoot_max"] for s in per]
+        res[setup] = {
+            "lane_change_time": {"mean": mean, "std": std, "n": n},
+            "overshoot_max": max((x for x in over if x is not None), default=None),
+            "rms_jerk": {"mean": jerk, "interval": ci},
+        }
+    return res
+
+
+def summarise(v: Variant, data: dict, common=None) -> dict:
     """One variant's row: its settings, claim rows (as its results.json has them), margins
-    over IDM/MOBIL and whether each selected policy changed lanes on the overtaking
-    benchmark (mean lane changes per episode)."""
+    over IDM/MOBIL (over the `common` densities of the variants compared), lane changes
+    and jerk over its seeds, and whether each selected policy changed lanes on the
+    overtaking benchmark (mean lane changes per episode)."""
     tests = data["tests"]
+    setups = list(v.changes.get("setups", data["sweep"]["setups"]))
     return {
         "name": v.name,
         "says": v.says,
         "changes": v.changes,
-        "folder": v.name,
+        "folder": v.source or v.name,
         "traffic": data["sweep"]["train"]["traffic"],
         "keep_right_rule": data["sweep"]["train"]["env"]["keep_right_rule"],
         "densities": data["sweep"]["test_densities"],
+        "train_densities": [data["train_density_min"], data["train_density_max"]],
         "claims": data["claims"],
-        "margin_over_idm": margins(data),
+        "margin_over_idm": margins(data, setups, common),
+        "driving": driving(data, setups),
         "overtaking_lane_changes": {
-            s: tests[s]["overtaking"]["metrics"]["lane_changes"]["mean"] for s in tests
+            s: tests[s]["overtaking"]["metrics"]["lane_changes"]["mean"]
+            for s in tests
+            if s in (*setups, IDM)
         },
     }
+
+
+def _lc(lc) -> str:
+    if not lc["n"]:
+        return "none"
+    return f"{lc['mean']:.2f} +- {lc['std']:.2f} ({lc['n']})"
 
 
 def _ci(m) -> str:
@@ -213,7 +273,7 @@ def render(result: dict) -> str:
         "",
     ]
     out += [f"- **{v['name']}** (`{v['folder']}/`): {v['says']}." for v in vs]
-    out += [f"- **{m}**: not run yet (missing from the tables)." for m in result["missing"]]
+    out += [f"- **{m}**: not found (missing from the tables)." for m in result["missing"]]
     out += [""]
     out += [
         "## Claims",
@@ -227,25 +287,47 @@ def render(result: dict) -> str:
     for i, c in enumerate(vs[0]["claims"]):
         cells = [f"{v['claims'][i]['verdict_paper']} / {v['claims'][i]['verdict']}" for v in vs]
         out.append(f"| {c['claim']} | " + " | ".join(cells) + " |")
-    dens = vs[0]["densities"]
+    common = result["common_densities"]
+    at = sorted(d for d in {d for v in vs for d in v["densities"]} if d >= 12.0)  # the dense
     out += [
         "",
         "## Margin over IDM/MOBIL",
         "",
         "Mean test reward of policy - IDM/MOBIL, mean over seeds [95 % interval]: IDM/MOBIL "
         "drives the same episodes under the variant's reward and traffic, so the margin "
-        "compares across variants where the reward itself does not. Last column: seeds "
-        f"above IDM/MOBIL at each density ({', '.join(f'{d:g}' for d in dens)}).",
+        "compares across variants where the reward itself does not. 'Over' is the mean over "
+        f"the densities every variant was tested at ({', '.join(f'{d:g}' for d in common)}); "
+        "the last column counts the seeds above IDM/MOBIL at each density the variant was "
+        "tested at. Lane-change time: mean and std over every change of every seed at the "
+        "test densities, cut ones included; RMS jerk on the overtaking benchmark, mean over "
+        "seeds.",
         "",
-        "| setup | variant | over the densities | at " + f"{dens[-1]:g} | seeds above IDM/MOBIL |",
-        "|---|---|---|---|---|",
+        "| setup | variant | trained at | over | "
+        + " | ".join(f"at {d:g}" for d in at)
+        + " | seeds above IDM/MOBIL | lane change (s) | RMS jerk (m/s^3) |",
+        "|---|---|---|---|" + "---|" * len(at) + "---|---|---|",
     ]
-    for s in vs[0]["margin_over_idm"]:
+    setups = list(dict.fromkeys(s for v in vs for s in v["margin_over_idm"]))
+    for s in setups:
         for v in vs:
-            m = v["margin_over_idm"][s]
-            above = " / ".join(str(k) for k in m["seeds_above_idm"])
-            row = f"| {s} | {v['name']} | {_ci(m)} | {_ci(m['by_density'][-1])} |"
-            out.append(f"{row} {above} of {m['n_seeds']} |")
+            if s not in v["margin_over_idm"]:
+                continue
+            m, drv = v["margin_over_idm"][s], v["driving"][s]
+            cells = []
+            for d in at:
+                i = m["densities"].index(d) if d in m["densities"] else None
+                cells.append(_ci(m["by_density"][i]) if i is not None else "-")
+            above = " / ".join(
+                f"{k}@{d:g}" for k, d in zip(m["seeds_above_idm"], m["densities"], strict=True)
+            )
+            lc, j = drv["lane_change_time"], drv["rms_jerk"]
+            lo, hi = v["train_densities"]
+            out.append(
+                f"| {s} | {v['name']} | {lo:g}-{hi:g} | {_ci(m)} | " + " | ".join(cells)
+                + f" | {above} of {m['n_seeds']} | {_lc(lc)} | {j['mean']:.1f} "
+                f"[{j['interval'][0]:.1f}, {j['interval'][1]:.1f}] |"
+            )  # fmt: skip
+    pols = list(dict.fromkeys(p for v in vs for p in v["overtaking_lane_changes"]))
     out += [
         "",
         "## Overtaking benchmark",
@@ -253,10 +335,11 @@ def render(result: dict) -> str:
         "Lane changes per episode of each selected policy (0: it stayed behind the slower "
         "vehicle; 2: out and back).",
         "",
-        "| variant | " + " | ".join(vs[0]["overtaking_lane_changes"]) + " |",
-        "|---|" + "---|" * len(vs[0]["overtaking_lane_changes"]),
+        "| variant | " + " | ".join(pols) + " |",
+        "|---|" + "---|" * len(pols),
     ]
     for v in vs:
-        cells = [f"{x:g}" for x in v["overtaking_lane_changes"].values()]
+        lc = v["overtaking_lane_changes"]
+        cells = [f"{lc[p]:g}" if p in lc else "-" for p in pols]
         out.append(f"| {v['name']} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
