@@ -95,3 +95,14 @@ def test_the_shipped_smoke_scorecard_reproduces(driver):
     ref = reference.load_reference("smoke")["drivers"][driver]
     got = scoring.score(driver, "smoke", reference=False)
     close({k: ref[k] for k in ("tasks", "overall")}, {k: got[k] for k in ("tasks", "overall")})
+
+
+@pytest.mark.slow  # two tasks of the full suite (a minute)
+def test_the_shipped_full_scorecard_reproduces_on_its_lorry_and_cut_in_tasks():
+    """The full scorecard is too long to redo in a test (12 min); these two tasks drive
+    the simulator's least-travelled paths (lorries' steering limit, the cut-in), where a
+    change would first show, as the lorry rows once went stale."""
+    ref = reference.load_reference("full")["drivers"]["hybrid"]["tasks"]
+    got = scoring.score("hybrid", "full", tasks=("traffic_lorry", "cut_in"), reference=False)
+    assert set(got["tasks"]) == {"traffic_lorry", "cut_in"}
+    close({k: ref[k] for k in got["tasks"]}, got["tasks"])
