@@ -294,7 +294,8 @@ class Score:
     reference_out: Path | None = None
     """With --write-reference: write the scorecard here instead."""
     compile_cache: str | None = None
-    """Folder of JAX's persistent compilation cache (a second score compiles nothing)."""
+    """Folder of JAX's persistent compilation cache (a second score compiles nothing;
+    unset or 'none', as for the other commands: no cache)."""
 
 
 def _score_agent(cmd: Score):
@@ -332,7 +333,7 @@ def score(cmd: Score) -> dict:
     from optdrive.benchmark.suite import get_suite, select
 
     select(get_suite(cmd.suite), cmd.tasks)  # unknown suite or task: before any work
-    if cmd.compile_cache:
+    if cmd.compile_cache and cmd.compile_cache != "none":
         runtime.use_compile_cache(cmd.compile_cache)
 
     def progress(msg):
