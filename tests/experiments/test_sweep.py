@@ -423,10 +423,12 @@ def test_every_seed_is_tested_on_the_selected_policys_episodes(local_sweep, cach
     for k, stat in (("reward_mean", "mean"), ("reward_mean", "min"), ("reward_mean", "max"),
                     ("centre_offset", "mean"), ("right_lane_share", "mean")):  # fmt: skip
         got = [summary(x)[stat] for x in mine["density"][k]]
-        assert got == test["density"][k][stat], (k, stat)  # E = 2: both episodes, exactly
-    assert mine["overtaking"]["v"] == test["overtaking"]["v"]
-    assert mine["overtaking"]["d"] == test["overtaking"]["d"]
-    assert mine["speed_change_share"] == test["speed_change_share"]
+        # E = 2: both episodes, to the 9 digits seeds/*.json keeps (seeds.compact)
+        np.testing.assert_allclose(got, test["density"][k][stat], rtol=1e-8, err_msg=k + stat)
+    # the traces themselves: exactly what the test unit drove, as the file spells it
+    assert mine["overtaking"]["v"] == seeds.compact(test["overtaking"]["v"])
+    assert mine["overtaking"]["d"] == seeds.compact(test["overtaking"]["d"])
+    assert mine["speed_change_share"] == seeds.compact(test["speed_change_share"])
     assert doc["check"]["equal"] and doc["check"]["seed"] == sel["seed"]
     idm = json.loads((out / "seeds" / "idm.json").read_text())
     assert idm["check"]["equal"]

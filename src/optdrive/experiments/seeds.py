@@ -394,8 +394,10 @@ def run_job(out: str, name: str, which: str, compile_cache: str | None = None) -
 
 def compact(x, digits: int = 9):
     """`x` (JSON-able) with every float to `digits` significant digits. The traces are
-    float32, which 9 digits give back exactly and JSON otherwise spells with up to 17
-    (the per-episode files of a 10-seed run were nearly twice as large)."""
+    float32, which 9 digits give back exactly, and the per-episode means of them float64,
+    kept to 1e-9 relative (beyond the float32 rewards' own ~6e-8); JSON otherwise spells
+    each with up to 17 digits (the per-episode files of a 10-seed run were nearly twice
+    as large). The selected seed's check against its test unit runs before this."""
     if isinstance(x, float):
         return float(f"{x:.{digits}g}")
     if isinstance(x, dict):
