@@ -127,7 +127,7 @@ def test_variants_tested_at_other_densities_compare_over_the_common_ones(tmp_pat
     res = ablation.write(tmp_path / "levers", "levers", "paper", Overrides(episodes=100))
     assert res["common_densities"] == [1.0, 8.0, 16.0]
     assert [v["name"] for v in res["variants"]] == ["hybrid", "interrupt"]
-    assert res["missing"] == ["dense", "flex_dense"]
+    assert res["missing"] == ["dense", "flex_dense", "cruise", "cruise_dense"]
     m = res["variants"][1]["margin_over_idm"]["flex"]
     assert m["mean"] == pytest.approx(diff[:, :3].mean())  # 24 left out of the mean
     assert m["by_density"][3]["mean"] == pytest.approx(diff[:, 3].mean())

@@ -1,5 +1,5 @@
-"""The master-action interfaces (the paper's four and flex): masks, overrides, active
-options, safety."""
+"""The master-action interfaces (the paper's four, flex and cruise): masks, overrides,
+active options, target speeds, safety."""
 
 import jax
 import jax.numpy as jnp
@@ -27,7 +27,8 @@ def hier_state(h, vehicles, active=(-1, -1)):
     # first), not a few hundred op-by-op compiles
     @jax.jit
     def make(state, active):
-        return h._hier_state(h.env.with_bounds(state, P), active, P)
+        memory = jnp.zeros(h.mode.memory_size, jnp.float32)
+        return h._hier_state(h.env.with_bounds(state, P), active, memory, P)
 
     return make(build(h.env.road, vehicles, n=4), jnp.array(active, jnp.int32))
 
@@ -93,6 +94,42 @@ def test_flex_interrupts_a_running_lane_change_and_hybrid_does_not():
     d, _, active, _ = _drive(flex, hs_back, (jnp.float32(0.0), jnp.int32(3)), 60)
     assert abs(d[-1] - 1.8) < 0.05 and d.min() >= 1.8 - 0.05  # back, without overshoot
     assert np.all(np.diff(d) <= 1e-4)
+
+
+def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
+    """On a free road, a held target speed is reached without overshoot, the acceleration
+    never beyond +-2 m/s^2 nor changing faster than 2 m/s^3 (the held acceleration makes
+    the first step start from 0), then held exactly; a lower target brings it down the
+    same way. The lane is kept (maintain)."""
+    h = HierarchicalEnv(ROAD_ENV, "cruise")
+    mode, dt = h.mode, ROAD_ENV.config.dt
+    hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": 20.0}, FAR])
+    path = [np.array([20.0])]
+    for v_star, steps in ((26.0, 150), (21.0, 150)):
+        x = jnp.float32(2.0 * v_star / float(P.speed_limit) - 1.0)
+        assert float(mode.target_speed(x, P)) == pytest.approx(v_star, abs=1e-4)
+        hs, (d, v) = _hold(h, hs, (x, jnp.int32(1)), steps)
+        path.append(v)
+        assert abs(v[-1] - v_star) < 0.05, (v_star, v[-1])
+        np.testing.assert_allclose(d, 5.4, atol=1e-3)
+    v = np.concatenate(path)
+    accel = np.diff(v) / dt
+    assert np.abs(accel).max() <= mode.accel + 1e-3 and np.abs(accel).max() > 1.0
+    assert np.abs(np.diff(np.concatenate([[0.0], accel]))).max() / dt <= mode.jerk + 1e-2
+    assert v[:151].max() <= 26.0 + 1e-3 and v[151:].min() >= 21.0 - 1e-3  # no overshoot
+    assert float(hs.memory[0]) == pytest.approx(accel[-1], abs=1e-3)
+
+
+def _hold(h, hs, choice, steps):
+    """Keep choosing `choice` for `steps` steps: (final state, (d, v) after each step)."""
+
+    def body(hs, k):
+        _, hs2, *_ = h.step_env(k, hs, choice, P)
+        return hs2, (hs2.sim.d[0], hs2.sim.v[0])
+
+    keys = jax.random.split(jax.random.PRNGKey(0), steps)
+    hs, dv = jax.jit(lambda hs: jax.lax.scan(body, hs, keys))(hs)
+    return hs, tuple(np.asarray(a) for a in dv)
 
 
 @pytest.mark.slow  # compiles its own env programs

@@ -5,6 +5,7 @@ options     intra-option clipped double DQN over the 6 options (Algorithm 1)
 combined    the same over the 16 (O_v, O_d) pairs (Algorithm 2)
 hybrid      P-DQN over (Delta-v~, O_d) (Algorithm 3)
 flex        the same over flex's interrupting lateral options (beyond the paper)
+cruise      the same over cruise's (target speed, O_d) (beyond the paper)
 
 A new way to drive registers its mode (`options.modes.register_mode`) and its learner here
 (`register_learner`).
@@ -25,6 +26,7 @@ LEARNERS: dict[str, type[Learner]] = {
     "combined": OptionsDQN,
     "hybrid": PDQN,
     "flex": PDQN,
+    "cruise": PDQN,
 }
 
 SETUPS = tuple(MODES)

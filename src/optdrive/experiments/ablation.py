@@ -88,6 +88,18 @@ ABLATIONS: dict[str, tuple[Variant, ...]] = {
             {"setups": ("flex",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
             "flex trained in 3-16 vehicles / km / lane: both levers",
         ),
+        Variant(
+            "cruise",
+            {"setups": ("cruise",), "test_densities": BEYOND_DENSITIES},
+            "cruise: flex whose continuous part is a target speed tracked within +-2 m/s^2 "
+            "and 2 m/s^3 (the non-Markov longitudinal option), trained in 3-8 vehicles / km "
+            "/ lane",
+        ),
+        Variant(
+            "cruise_dense",
+            {"setups": ("cruise",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
+            "cruise trained in 3-16 vehicles / km / lane: the three levers together",
+        ),
     ),
 }
 

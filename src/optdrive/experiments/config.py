@@ -216,8 +216,8 @@ class Overrides:
     """Fields of a budget to change (None: the budget's value); `optdrive reproduce` flags."""
 
     setups: tuple[Literal[SETUPS], ...] | None = None
-    """Setups to train and test (default: the paper's four; flex is ours, beyond the
-    paper)."""
+    """Setups to train and test (default: the paper's four; flex and cruise are ours,
+    beyond the paper)."""
     seeds: int | None = None
     """Seeds R per setup (default: the budget's)."""
     seed_groups: int | None = None

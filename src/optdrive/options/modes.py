@@ -5,9 +5,9 @@ the options it may choose (Safe is evaluated for these only), which choices are 
 how a master action becomes the low-level action. Everything else (the hierarchy, the
 learners, Gymnasium, the benchmarks, the CLI, the experiments) takes a Mode from `MODES`
 and asks it; nothing outside this module branches on a mode's name. Beside the paper's
-four (`PAPER_MODES`) it holds one of ours, `flex` (hybrid with interrupting lateral
-options); another is one new subclass registered with `register_mode` (and a learner for
-it in `agents.registry`).
+four (`PAPER_MODES`) it holds two of ours, `flex` (hybrid with interrupting lateral
+options) and `cruise` (flex with a target-speed longitudinal option); another is one new
+subclass registered with `register_mode` (and a learner for it in `agents.registry`).
 
 A master action is stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int in
 [0, n_choices)) (the replay buffer's and Gymnasium's format); `Mode.master` turns the pair
@@ -17,6 +17,7 @@ into what `HierarchicalEnv.step` takes:
   combined    C = 0, n = 16  a () = 4 i_v + i_d     (O_v[i_v], O_d[i_d])
   hybrid      C = 1, n = 4   (x_v (), i_d ())       Delta-v through sigma_pwl, O_d[i_d]
   flex        C = 1, n = 4   (x_v (), i_d ())       as hybrid, lateral options interruptible
+  cruise      C = 1, n = 4   (x_v (), i_d ())       as flex, x_v a target speed (non-Markov)
 with O_v = LONGITUDINAL = (e, m, vd, vi) and O_d = LATERAL = (e, m, ll, lr). n is the size
 of the action mask (continuous: one always-open entry).
 """
@@ -120,6 +121,8 @@ class Mode:
     """What the continuous part is, for error messages."""
     choice_label: ClassVar[str] = "choice"
     """What the discrete choice is, for error messages."""
+    memory_size: ClassVar[int] = 0
+    """Floats the mode holds between steps (HierState.memory): 0 for the Markov modes."""
 
     def __str__(self) -> str:
         return self.name
@@ -137,6 +140,13 @@ class Mode:
         """Master action -> (normalised low-level action (2,), new active ids (2,), info
         with "option_overridden" () and, where options run, "termination_reason" (2,))."""
         raise NotImplementedError
+
+    def low_level_held(self, refs: StepRefs, active, memory, action):
+        """As `low_level`, for a mode that holds `memory` (memory_size,) between steps:
+        (low-level action (2,), active ids (2,), new memory, info). The Markov modes hold
+        nothing: their `low_level`, the memory unchanged."""
+        x, active, info = self.low_level(refs, active, action)
+        return x, active, memory, info
 
     def master(self, a_cont, a_disc):
         """Stored pair (a_cont (C,), a_disc ()) -> the master action of HierarchicalEnv."""
@@ -340,17 +350,74 @@ class Flex(Hybrid):
         return reward - self.deliberation_cost * info["option_switched"]
 
 
+@dataclass(frozen=True)
+class Cruise(Flex):
+    """Flex with a target-speed longitudinal option (beyond the paper; its future work:
+    "non-Markov options for longitudinal control, with more flexible velocity adaptation").
+
+    The continuous part names a target speed v* = (x + 1) / 2 x speed_limit (m/s), not a
+    Delta-v: the option tracks v* with a = clip((v* - v) / time_constant, +-accel), changed
+    by at most jerk x dt a step from the last acceleration, which the mode holds
+    (HierState.memory, the one non-Markov part). Holding x holds the speed exactly, where
+    hybrid's Delta-v saws (docs/results README: its RMS jerk is the roughest of the
+    drivers). The master may re-decide v* at every step (the option is interrupting, as the
+    lateral ones): the jerk bound keeps the ride smooth whatever it asks. The safety
+    guarantee is hybrid's: every step's Delta-v is clipped into the braking-criterion
+    bounds, which may brake harder than accel (and then reset the held acceleration)."""
+
+    accel: float = 2.0
+    """Largest acceleration or deceleration (m/s^2) the option asks for (the velocity
+    options' accel_comfort); the bounds alone may brake harder."""
+    jerk: float = 2.0
+    """Largest change of the asked acceleration (m/s^3): a comfort bound."""
+    time_constant: float = 2.0
+    """Time constant (s) of the speed's approach to its target: the asked acceleration
+    shrinks with the speed error, so the speed settles on v* without overshoot."""
+
+    memory_size: ClassVar[int] = 1
+    cont_label: ClassVar[str] = "normalised target speed"
+
+    def target_speed(self, x, params):
+        """Target speed v* (m/s) of the continuous part x in [-1, 1]: 0 to the speed limit."""
+        return 0.5 * (jnp.clip(x, -1.0, 1.0) + 1.0) * params.speed_limit
+
+    def low_level(self, refs, active, action):
+        raise TypeError("mode 'cruise' holds its acceleration: use low_level_held")
+
+    def low_level_held(self, refs, active, memory, action):
+        x_v, pick = action
+        od, over, why_d, switched = choose_interrupting(
+            refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32)
+        )
+        dt = refs.env.config.dt
+        v = refs.sim.v[0]
+        v_t = self.target_speed(jnp.asarray(x_v, jnp.float32), refs.params)
+        a = jnp.clip((v_t - v) / self.time_constant, -self.accel, self.accel)
+        a = jnp.clip(a, memory[0] - self.jerk * dt, memory[0] + self.jerk * dt)
+        # the speed controller accelerates at k_v x Delta-v (references.references)
+        k_v = refs.params.k_v
+        dv = jnp.clip(a / k_v, refs.sim.bounds[0], refs.sim.bounds[1])
+        active = jnp.stack([-jnp.ones((), jnp.int32), od])
+        info = {
+            "option_overridden": over,
+            "option_switched": switched,
+            "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
+        }
+        return refs.action(dv, refs.dd[od]), active, jnp.reshape(k_v * dv, (1,)), info
+
+
 CONTINUOUS = Continuous("continuous", 2, 1, ())
 OPTIONS = Options("options", 0, N_OPTIONS, tuple(range(N_OPTIONS)))
 COMBINED = Combined("combined", 0, len(LONGITUDINAL) * N_LAT, tuple(range(N_OPTIONS)))
 HYBRID = Hybrid("hybrid", 1, N_LAT, LATERAL)
 FLEX = Flex("flex", 1, N_LAT, LATERAL)
+CRUISE = Cruise("cruise", 1, N_LAT, LATERAL)
 
 PAPER_MODES = (CONTINUOUS, OPTIONS, COMBINED, HYBRID)
 """The paper's four ways to drive, in its order (what its claims are about)."""
-MODES: dict[str, Mode] = {m.name: m for m in (*PAPER_MODES, FLEX)}
-"""The registered modes by name: the paper's four, in its order, then ours (flex), then
-any registered."""
+MODES: dict[str, Mode] = {m.name: m for m in (*PAPER_MODES, FLEX, CRUISE)}
+"""The registered modes by name: the paper's four, in its order, then ours (flex, cruise),
+then any registered."""
 
 
 def register_mode(mode: Mode) -> Mode:

@@ -34,8 +34,9 @@ class TrainConfig:
 
     setup: Setup = "hybrid"
     """Master-action interface and learner: continuous (STD3), options (intra-option
-    DQN), combined (DQN over option pairs), hybrid (P-DQN), or flex (P-DQN over
-    interrupting lateral options; beyond the paper)."""
+    DQN), combined (DQN over option pairs), hybrid (P-DQN), flex (P-DQN over
+    interrupting lateral options) or cruise (flex with a target speed); the last two are
+    beyond the paper."""
     seeds: int = 10
     """Seeds R trained side by side (vmapped in one program)."""
     seed: int = 0

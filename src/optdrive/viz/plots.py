@@ -19,6 +19,7 @@ COLORS = {
     "combined": "tab:green",
     "hybrid": "tab:red",
     "flex": "tab:purple",
+    "cruise": "tab:brown",
     "idm": "tab:gray",
 }
 
