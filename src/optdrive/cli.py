@@ -419,6 +419,30 @@ def report(cmd: Report) -> dict:
 
 
 @dataclass
+class Beyond:
+    """Judge a finished, seed-tested reproduction of a setup beyond the paper's four (for
+    example `reproduce --setups cruise`) beside the paper's reproduction, on the same test
+    episodes: write OUT/results.json's "best_setup" and "beyond" (each criterion of issue
+    41 with its value and verdict) and OUT/beyond.md (experiments.beyond)."""
+
+    out: tyro.conf.Positional[Path]
+    """The new setup's reproduction (holding results.json with every seed tested)."""
+    paper: Path = Path("docs/results/paper")
+    """The paper's reproduction to judge beside."""
+
+
+def beyond(cmd: Beyond) -> dict:
+    from optdrive.experiments.beyond import judge
+
+    res = judge(cmd.out, cmd.paper)
+    print(f"wrote {cmd.out / 'results.json'} and {cmd.out / 'beyond.md'}: best {res['best_setup']}")
+    for s, j in res["beyond"]["setups"].items():
+        for k, v in j.items():
+            print(f"  {s} [{v['verdict']}] {k}")
+    return res
+
+
+@dataclass
 class Seeds:
     """Test every seed's policy of each setup of a finished or archived reproduction on the
     selected policies' test episodes; writes OUT/seeds/<setup>.json (resumable per setup),
@@ -566,6 +590,7 @@ COMMANDS = {
     "report": "redraw a finished reproduction's claims and report from its results.json",
     "test-seeds": "test every seed of a finished reproduction on its test episodes",
     "ablate": "the whole protocol under each variant of a named ablation",
+    "beyond": "judge a reproduction of a setup beyond the paper's beside the paper's",
     "train": "train one setup (R seeds) into a run directory; --resume continues it",
     "evaluate": "evaluate a trained run or a shipped policy on a scenario",
     "render": "roll out a driver and write a GIF or MP4 of it",
@@ -620,6 +645,8 @@ def _run(cmd: str, rest: list[str]) -> None:
         seeds(tyro.cli(Seeds, args=rest, prog="optdrive test-seeds"))
     elif cmd == "ablate":
         ablate(tyro.cli(tyro.conf.OmitArgPrefixes[Ablate], args=rest, prog="optdrive ablate"))
+    elif cmd == "beyond":
+        beyond(tyro.cli(Beyond, args=rest, prog="optdrive beyond"))
     elif cmd == "evaluate":
         evaluate(tyro.cli(Evaluate, args=rest, prog="optdrive evaluate"))
     elif cmd == "score":
