@@ -120,6 +120,22 @@ def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
     assert float(hs.memory[0]) == pytest.approx(accel[-1], abs=1e-3)
 
 
+def test_cruise_between_the_lanes_opens_only_the_lane_changes_that_are_available():
+    """0.8 m left of lane 0's centre with no option running: hybrid opens all four lateral
+    choices, cruise only the two lane changes (revert to lane 0's centre, go on to lane 1);
+    centred, or too slow for a lane change, cruise opens what hybrid opens."""
+    hyb, cru = HierarchicalEnv(ROAD_ENV, "hybrid"), HierarchicalEnv(ROAD_ENV, "cruise")
+    for ego, want in (
+        ({"s": 0.0, "d": 2.6, "v": 25.0}, [0, 0, 1, 1]),
+        ({"s": 0.0, "lane": 0, "v": 25.0}, None),
+        ({"s": 0.0, "d": 2.6, "v": 2.0}, None),  # below v_min: no lane change is available
+    ):
+        m_h = np.asarray(hier_state(hyb, [ego, FAR]).mask).tolist()
+        m_c = np.asarray(hier_state(cru, [ego, FAR]).mask).tolist()
+        assert m_c == (want or m_h), (ego, m_h, m_c)
+    assert np.asarray(hier_state(hyb, [{"s": 0.0, "d": 2.6, "v": 25.0}, FAR]).mask).all()
+
+
 def _hold(h, hs, choice, steps):
     """Keep choosing `choice` for `steps` steps: (final state, (d, v) after each step)."""
 

@@ -91,14 +91,14 @@ ABLATIONS: dict[str, tuple[Variant, ...]] = {
         Variant(
             "cruise",
             {"setups": ("cruise",), "test_densities": BEYOND_DENSITIES},
-            "cruise: flex whose continuous part is a target speed tracked within +-2 m/s^2 "
-            "and 2 m/s^3 (the non-Markov longitudinal option), trained in 3-8 vehicles / km "
-            "/ lane",
+            "cruise: hybrid whose continuous part is a target speed tracked within +-2 "
+            "m/s^2 and 2 m/s^3 (the non-Markov longitudinal option) and whose master must "
+            "pick a lane change between the lanes, trained in 3-8 vehicles / km / lane",
         ),
         Variant(
             "cruise_dense",
             {"setups": ("cruise",), "density_max": 16.0, "test_densities": BEYOND_DENSITIES},
-            "cruise trained in 3-16 vehicles / km / lane: the three levers together",
+            "cruise trained in 3-16 vehicles / km / lane: with the density lever",
         ),
     ),
 }

@@ -165,6 +165,7 @@ class OptionStatus:
     available: jnp.ndarray  # (6,) bool initiation sets: O_av(s)
     terminates: jnp.ndarray  # (6,) bool termination sets: s in T_o
     reason: jnp.ndarray  # (6,) int32 why o would end here (CONTINUES if it would not)
+    off_centre: jnp.ndarray  # () bool the ego is farther than eps_d from its lane's centre
 
 
 def status(
@@ -212,4 +213,5 @@ def status(
         [PRIMITIVE, REACHED, TOO_SLOW, UNSAFE],
         CONTINUES,
     ).astype(jnp.int32)
-    return OptionStatus(v_t, d_t, ok, available, terminates, reason)
+    off_centre = jnp.abs(lane_offsets(road, d)[1]) > oparams.eps_d
+    return OptionStatus(v_t, d_t, ok, available, terminates, reason, off_centre)

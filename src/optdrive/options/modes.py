@@ -6,7 +6,7 @@ how a master action becomes the low-level action. Everything else (the hierarchy
 learners, Gymnasium, the benchmarks, the CLI, the experiments) takes a Mode from `MODES`
 and asks it; nothing outside this module branches on a mode's name. Beside the paper's
 four (`PAPER_MODES`) it holds two of ours, `flex` (hybrid with interrupting lateral
-options) and `cruise` (flex with a target-speed longitudinal option); another is one new
+options) and `cruise` (hybrid with a target-speed longitudinal option); another is one new
 subclass registered with `register_mode` (and a learner for it in `agents.registry`).
 
 A master action is stored as a pair (a_cont (C,) float in [-1, 1], a_disc () int in
@@ -17,7 +17,7 @@ into what `HierarchicalEnv.step` takes:
   combined    C = 0, n = 16  a () = 4 i_v + i_d     (O_v[i_v], O_d[i_d])
   hybrid      C = 1, n = 4   (x_v (), i_d ())       Delta-v through sigma_pwl, O_d[i_d]
   flex        C = 1, n = 4   (x_v (), i_d ())       as hybrid, lateral options interruptible
-  cruise      C = 1, n = 4   (x_v (), i_d ())       as flex, x_v a target speed (non-Markov)
+  cruise      C = 1, n = 4   (x_v (), i_d ())       as hybrid, x_v a target speed (non-Markov)
 with O_v = LONGITUDINAL = (e, m, vd, vi) and O_d = LATERAL = (e, m, ll, lr). n is the size
 of the action mask (continuous: one always-open entry).
 """
@@ -64,12 +64,13 @@ def open_choices(st: OptionStatus, prev, choices):
     return jnp.where(term, st.available[choices], hot), term
 
 
-def choose(st: OptionStatus, prev, choices, pick):
+def choose(st: OptionStatus, prev, choices, pick, opened=open_choices):
     """(chosen option id (), overridden (), termination reason of prev ()) for the pick ()
-    among `choices`: a pick outside the open choices keeps the active option, or takes the
-    emergency option where the active one terminates."""
+    among `choices`: a pick outside the open choices (`opened`: open_choices or a mode's
+    own rule with its signature) keeps the active option, or takes the emergency option
+    where the active one terminates."""
     choices = jnp.asarray(choices)
-    mask, term = open_choices(st, prev, choices)
+    mask, term = opened(st, prev, choices)
     pick = jnp.clip(pick, 0, choices.shape[0] - 1)
     ok = mask[pick]
     chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
@@ -299,15 +300,21 @@ def choose_interrupting(st: OptionStatus, prev, choices, pick):
     """As `choose` over `interrupting_choices`: (chosen id (), overridden (), termination
     reason of prev (), switched ()), switched where the pick replaced an active option that
     had not terminated."""
+    chosen, over, reason = choose(st, prev, choices, pick, interrupting_choices)
+    term = (prev < 0) | st.terminates[jnp.maximum(prev, 0)]
+    return chosen, over, reason, (prev >= 0) & ~term & (chosen != prev)
+
+
+def centring_choices(st: OptionStatus, prev, choices):
+    """As `open_choices`, but where a new choice is open and the ego is off its lane's
+    centre (between the lanes, after a lane change cut by its safety check), only the
+    available lane changes are open (each targets the nearest centre on its side: resume
+    or revert), unless none is; then the emergency option holds the lane position."""
     choices = jnp.asarray(choices)
-    mask, term = interrupting_choices(st, prev, choices)
-    pick = jnp.clip(pick, 0, choices.shape[0] - 1)
-    ok = mask[pick]
-    chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
-    reason = jnp.where(prev < 0, core.CONTINUES, st.reason[jnp.maximum(prev, 0)])
-    reason = jnp.where(term & (prev >= 0), reason, core.CONTINUES)
-    switched = (prev >= 0) & ~term & (chosen != prev)
-    return chosen.astype(jnp.int32), ~ok, reason, switched
+    mask, term = open_choices(st, prev, choices)
+    changes = mask & ((choices == core.LL) | (choices == core.LR))
+    restrict = term & st.off_centre & changes.any()
+    return jnp.where(restrict, changes, mask), term
 
 
 @dataclass(frozen=True)
@@ -351,19 +358,22 @@ class Flex(Hybrid):
 
 
 @dataclass(frozen=True)
-class Cruise(Flex):
-    """Flex with a target-speed longitudinal option (beyond the paper; its future work:
-    "non-Markov options for longitudinal control, with more flexible velocity adaptation").
+class Cruise(Hybrid):
+    """Hybrid with a target-speed longitudinal option and lane-centred lateral choices
+    (beyond the paper; its future work: "non-Markov options for longitudinal control, with
+    more flexible velocity adaptation").
 
     The continuous part names a target speed v* = (x + 1) / 2 x speed_limit (m/s), not a
     Delta-v: the option tracks v* with a = clip((v* - v) / time_constant, +-accel), changed
-    by at most jerk x dt a step from the last acceleration, which the mode holds
+    by at most jerk x dt a step from the last asked acceleration, which the mode holds
     (HierState.memory, the one non-Markov part). Holding x holds the speed exactly, where
     hybrid's Delta-v saws (docs/results README: its RMS jerk is the roughest of the
-    drivers). The master may re-decide v* at every step (the option is interrupting, as the
-    lateral ones): the jerk bound keeps the ride smooth whatever it asks. The safety
-    guarantee is hybrid's: every step's Delta-v is clipped into the braking-criterion
-    bounds, which may brake harder than accel (and then reset the held acceleration)."""
+    drivers). The master may re-decide v* at every step: the jerk bound keeps the ride
+    smooth whatever it asks. Lateral options are hybrid's, except that between the lanes a
+    new choice must be a lane change where one is available (`centring_choices`): the
+    paper's master held the ego there for seconds after a cut change. The safety guarantee
+    is hybrid's: a lane change starts only where Safe holds, and every step's Delta-v is
+    clipped into the braking-criterion bounds, which may brake harder than `accel`."""
 
     accel: float = 2.0
     """Largest acceleration or deceleration (m/s^2) the option asks for (the velocity
@@ -381,14 +391,16 @@ class Cruise(Flex):
         """Target speed v* (m/s) of the continuous part x in [-1, 1]: 0 to the speed limit."""
         return 0.5 * (jnp.clip(x, -1.0, 1.0) + 1.0) * params.speed_limit
 
+    def mask(self, st, active):
+        return centring_choices(st, active[1], _LAT)[0]
+
     def low_level(self, refs, active, action):
         raise TypeError("mode 'cruise' holds its acceleration: use low_level_held")
 
     def low_level_held(self, refs, active, memory, action):
         x_v, pick = action
-        od, over, why_d, switched = choose_interrupting(
-            refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32)
-        )
+        pick = jnp.asarray(pick, jnp.int32)
+        od, over, why_d = choose(refs.status, active[1], _LAT, pick, centring_choices)
         dt = refs.env.config.dt
         v = refs.sim.v[0]
         v_t = self.target_speed(jnp.asarray(x_v, jnp.float32), refs.params)
@@ -400,7 +412,6 @@ class Cruise(Flex):
         active = jnp.stack([-jnp.ones((), jnp.int32), od])
         info = {
             "option_overridden": over,
-            "option_switched": switched,
             "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
         }
         return refs.action(dv, refs.dd[od]), active, jnp.reshape(k_v * dv, (1,)), info
