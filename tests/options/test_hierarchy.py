@@ -27,8 +27,7 @@ def hier_state(h, vehicles, active=(-1, -1)):
     # first), not a few hundred op-by-op compiles
     @jax.jit
     def make(state, active):
-        memory = jnp.zeros(h.mode.memory_size, jnp.float32)
-        return h._hier_state(h.env.with_bounds(state, P), active, memory, P)
+        return h._hier_state(h.env.with_bounds(state, P), active, P)
 
     return make(build(h.env.road, vehicles, n=4), jnp.array(active, jnp.int32))
 
@@ -98,26 +97,28 @@ def test_flex_interrupts_a_running_lane_change_and_hybrid_does_not():
 
 def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
     """On a free road, a held target speed is reached without overshoot, the acceleration
-    never beyond +-2 m/s^2 nor changing faster than 2 m/s^3 (the held acceleration makes
-    the first step start from 0), then held exactly; a lower target brings it down the
-    same way. The lane is kept (maintain)."""
+    never beyond +-2 m/s^2, its change at most accel / time_constant per second once the
+    new target is asked (the step that asks it may jump), then held exactly; a lower target
+    brings it down the same way. The lane is kept (maintain)."""
     h = HierarchicalEnv(ROAD_ENV, "cruise")
     mode, dt = h.mode, ROAD_ENV.config.dt
     hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": 20.0}, FAR])
-    path = [np.array([20.0])]
-    for v_star, steps in ((26.0, 150), (21.0, 150)):
+    jerk_on_the_way = []
+    v0 = 20.0
+    for v_star, steps in ((26.0, 120), (21.0, 120)):
         x = jnp.float32(2.0 * v_star / float(P.speed_limit) - 1.0)
         assert float(mode.target_speed(x, P)) == pytest.approx(v_star, abs=1e-4)
         hs, (d, v) = _hold(h, hs, (x, jnp.int32(1)), steps)
-        path.append(v)
-        assert abs(v[-1] - v_star) < 0.05, (v_star, v[-1])
+        path = np.concatenate([[v0], v])
+        accel = np.diff(path) / dt
+        assert np.abs(accel).max() <= mode.accel + 1e-3 and np.abs(accel).max() > 1.0
+        jerk_on_the_way.append(np.abs(np.diff(accel[2:])).max() / dt)
+        lo, hi = sorted((v0, v_star))
+        assert path.min() >= lo - 1e-3 and path.max() <= hi + 1e-3  # no overshoot
+        assert abs(v[-1] - v_star) < 0.01, (v_star, v[-1])
         np.testing.assert_allclose(d, 5.4, atol=1e-3)
-    v = np.concatenate(path)
-    accel = np.diff(v) / dt
-    assert np.abs(accel).max() <= mode.accel + 1e-3 and np.abs(accel).max() > 1.0
-    assert np.abs(np.diff(np.concatenate([[0.0], accel]))).max() / dt <= mode.jerk + 1e-2
-    assert v[:151].max() <= 26.0 + 1e-3 and v[151:].min() >= 21.0 - 1e-3  # no overshoot
-    assert float(hs.memory[0]) == pytest.approx(accel[-1], abs=1e-3)
+        v0 = float(v[-1])
+    assert max(jerk_on_the_way) <= mode.accel / mode.time_constant + 1e-2, jerk_on_the_way
 
 
 def test_cruise_between_the_lanes_opens_only_the_lane_changes_that_are_available():

@@ -91,9 +91,9 @@ ABLATIONS: dict[str, tuple[Variant, ...]] = {
         Variant(
             "cruise",
             {"setups": ("cruise",), "test_densities": BEYOND_DENSITIES},
-            "cruise: hybrid whose continuous part is a target speed tracked within +-2 "
-            "m/s^2 and 2 m/s^3 (the non-Markov longitudinal option) and whose master must "
-            "pick a lane change between the lanes, trained in 3-8 vehicles / km / lane",
+            "cruise: hybrid whose continuous part is a target speed (reached at up to 2 "
+            "m/s^2, then held) and whose master must pick a lane change between the lanes, "
+            "trained in 3-8 vehicles / km / lane",
         ),
         Variant(
             "cruise_dense",

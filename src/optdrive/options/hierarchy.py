@@ -29,7 +29,6 @@ class HierState:
     active: jnp.ndarray  # (2,) int32 option ids (longitudinal or single, lateral); -1: none
     status: OptionStatus  # of sim (cached: computed once per step)
     mask: jnp.ndarray  # (n_choices,) bool open master choices (see modes.MODES)
-    memory: jnp.ndarray  # (Mode.memory_size,) float32 what the mode holds between steps
 
 
 class HierarchicalEnv:
@@ -62,27 +61,25 @@ class HierarchicalEnv:
     def reset(self, key, params=None):
         params = self.default_params if params is None else params
         obs, sim = self.env.reset(key, params)
-        memory = jnp.zeros(self.mode.memory_size, jnp.float32)
-        return obs, self._hier_state(sim, -jnp.ones(2, jnp.int32), memory, params)
+        return obs, self._hier_state(sim, -jnp.ones(2, jnp.int32), params)
 
-    def _hier_state(self, sim: SimState, active, memory, params) -> HierState:
+    def _hier_state(self, sim: SimState, active, params) -> HierState:
         st = self._status(sim, params)
-        return HierState(sim, active, st, self.mode.mask(st, active), memory)
+        return HierState(sim, active, st, self.mode.mask(st, active))
 
     def low_level(self, hs: HierState, action, params):
-        """Master action -> (normalised low-level action (2,), new active ids, new memory,
-        info)."""
+        """Master action -> (normalised low-level action (2,), new active ids, info)."""
         sim, st = hs.sim, hs.status
         dvs, dds = references(self.env.road, params, self.oparams, sim, st, self.env.config.dt)
         refs = StepRefs(self.env, sim, params, st, dvs, dds)
-        return self.mode.low_level_held(refs, hs.active, hs.memory, action)
+        return self.mode.low_level(refs, hs.active, action)
 
     def step_env(self, key, hs: HierState, action, params=None):
         """One step without auto-reset: (obs, hs', reward, terminated, truncated, info)."""
         params = self.default_params if params is None else params
-        x, active, memory, hinfo = self.low_level(hs, action, params)
+        x, active, hinfo = self.low_level(hs, action, params)
         obs, sim, r, term, trunc, info = self.env.step_env(key, hs.sim, x, params)
-        new = self._hier_state(sim, active, memory, params)
+        new = self._hier_state(sim, active, params)
         info = {**info, **hinfo, "active_options": active, "action_mask": new.mask}
         return obs, new, r, term, trunc, info
 

@@ -17,7 +17,7 @@ into what `HierarchicalEnv.step` takes:
   combined    C = 0, n = 16  a () = 4 i_v + i_d     (O_v[i_v], O_d[i_d])
   hybrid      C = 1, n = 4   (x_v (), i_d ())       Delta-v through sigma_pwl, O_d[i_d]
   flex        C = 1, n = 4   (x_v (), i_d ())       as hybrid, lateral options interruptible
-  cruise      C = 1, n = 4   (x_v (), i_d ())       as hybrid, x_v a target speed (non-Markov)
+  cruise      C = 1, n = 4   (x_v (), i_d ())       as hybrid, x_v a target speed
 with O_v = LONGITUDINAL = (e, m, vd, vi) and O_d = LATERAL = (e, m, ll, lr). n is the size
 of the action mask (continuous: one always-open entry).
 """
@@ -122,8 +122,6 @@ class Mode:
     """What the continuous part is, for error messages."""
     choice_label: ClassVar[str] = "choice"
     """What the discrete choice is, for error messages."""
-    memory_size: ClassVar[int] = 0
-    """Floats the mode holds between steps (HierState.memory): 0 for the Markov modes."""
 
     def __str__(self) -> str:
         return self.name
@@ -141,13 +139,6 @@ class Mode:
         """Master action -> (normalised low-level action (2,), new active ids (2,), info
         with "option_overridden" () and, where options run, "termination_reason" (2,))."""
         raise NotImplementedError
-
-    def low_level_held(self, refs: StepRefs, active, memory, action):
-        """As `low_level`, for a mode that holds `memory` (memory_size,) between steps:
-        (low-level action (2,), active ids (2,), new memory, info). The Markov modes hold
-        nothing: their `low_level`, the memory unchanged."""
-        x, active, info = self.low_level(refs, active, action)
-        return x, active, memory, info
 
     def master(self, a_cont, a_disc):
         """Stored pair (a_cont (C,), a_disc ()) -> the master action of HierarchicalEnv."""
@@ -360,31 +351,28 @@ class Flex(Hybrid):
 @dataclass(frozen=True)
 class Cruise(Hybrid):
     """Hybrid with a target-speed longitudinal option and lane-centred lateral choices
-    (beyond the paper; its future work: "non-Markov options for longitudinal control, with
-    more flexible velocity adaptation").
+    (beyond the paper; after its future work, "options for longitudinal control with more
+    flexible velocity adaptation").
 
     The continuous part names a target speed v* = (x + 1) / 2 x speed_limit (m/s), not a
-    Delta-v: the option tracks v* with a = clip((v* - v) / time_constant, +-accel), changed
-    by at most jerk x dt a step from the last asked acceleration, which the mode holds
-    (HierState.memory, the one non-Markov part). Holding x holds the speed exactly, where
-    hybrid's Delta-v saws (docs/results README: its RMS jerk is the roughest of the
-    drivers). The master may re-decide v* at every step: the jerk bound keeps the ride
-    smooth whatever it asks. Lateral options are hybrid's, except that between the lanes a
-    new choice must be a lane change where one is available (`centring_choices`): the
-    paper's master held the ego there for seconds after a cut change. The safety guarantee
-    is hybrid's: a lane change starts only where Safe holds, and every step's Delta-v is
+    Delta-v: the option asks a = clip((v* - v) / time_constant, +-accel), so a held target
+    is reached without overshoot and then held exactly (hybrid's Delta-v saws: its RMS
+    jerk is the roughest of the drivers), with a jerk of at most accel / time_constant on
+    the way. The master re-decides v* at every step (Markov: a variant that held the last
+    acceleration to bound the jerk of every change learned far slower, docs/results
+    README, `levers/`). Lateral options are hybrid's, except that between the lanes a new
+    choice must be a lane change where one is available (`centring_choices`): the paper's
+    master held the ego there for seconds after a cut change. The safety guarantee is
+    hybrid's: a lane change starts only where Safe holds, and every step's Delta-v is
     clipped into the braking-criterion bounds, which may brake harder than `accel`."""
 
     accel: float = 2.0
     """Largest acceleration or deceleration (m/s^2) the option asks for (the velocity
     options' accel_comfort); the bounds alone may brake harder."""
-    jerk: float = 2.0
-    """Largest change of the asked acceleration (m/s^3): a comfort bound."""
-    time_constant: float = 2.0
+    time_constant: float = 1.0
     """Time constant (s) of the speed's approach to its target: the asked acceleration
     shrinks with the speed error, so the speed settles on v* without overshoot."""
 
-    memory_size: ClassVar[int] = 1
     cont_label: ClassVar[str] = "normalised target speed"
 
     def target_speed(self, x, params):
@@ -395,26 +383,19 @@ class Cruise(Hybrid):
         return centring_choices(st, active[1], _LAT)[0]
 
     def low_level(self, refs, active, action):
-        raise TypeError("mode 'cruise' holds its acceleration: use low_level_held")
-
-    def low_level_held(self, refs, active, memory, action):
         x_v, pick = action
         pick = jnp.asarray(pick, jnp.int32)
         od, over, why_d = choose(refs.status, active[1], _LAT, pick, centring_choices)
-        dt = refs.env.config.dt
-        v = refs.sim.v[0]
         v_t = self.target_speed(jnp.asarray(x_v, jnp.float32), refs.params)
-        a = jnp.clip((v_t - v) / self.time_constant, -self.accel, self.accel)
-        a = jnp.clip(a, memory[0] - self.jerk * dt, memory[0] + self.jerk * dt)
+        a = jnp.clip((v_t - refs.sim.v[0]) / self.time_constant, -self.accel, self.accel)
         # the speed controller accelerates at k_v x Delta-v (references.references)
-        k_v = refs.params.k_v
-        dv = jnp.clip(a / k_v, refs.sim.bounds[0], refs.sim.bounds[1])
+        dv = jnp.clip(a / refs.params.k_v, refs.sim.bounds[0], refs.sim.bounds[1])
         active = jnp.stack([-jnp.ones((), jnp.int32), od])
         info = {
             "option_overridden": over,
             "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
         }
-        return refs.action(dv, refs.dd[od]), active, jnp.reshape(k_v * dv, (1,)), info
+        return refs.action(dv, refs.dd[od]), active, info
 
 
 CONTINUOUS = Continuous("continuous", 2, 1, ())
