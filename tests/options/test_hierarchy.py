@@ -106,7 +106,7 @@ def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
     jerk_on_the_way = []
     v0 = 20.0
     for v_star, steps in ((26.0, 120), (21.0, 120)):
-        x = jnp.float32(2.0 * v_star / float(P.speed_limit) - 1.0)
+        x = jnp.float32(v_star / float(P.speed_limit) - 1.0)  # below the limit: x < 0
         assert float(mode.target_speed(x, P)) == pytest.approx(v_star, abs=1e-4)
         hs, (d, v) = _hold(h, hs, (x, jnp.int32(1)), steps)
         path = np.concatenate([[v0], v])
@@ -119,6 +119,14 @@ def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
         np.testing.assert_allclose(d, 5.4, atol=1e-3)
         v0 = float(v[-1])
     assert max(jerk_on_the_way) <= mode.accel / mode.time_constant + 1e-2, jerk_on_the_way
+
+
+def test_cruise_target_speed_is_the_limit_at_zero_and_monotone():
+    mode, lim = MODES["cruise"], float(P.speed_limit)
+    x = jnp.linspace(-1.5, 1.5, 61)
+    v = np.asarray(jax.vmap(lambda x: mode.target_speed(x, P))(x))
+    assert np.all(np.diff(v) >= 0) and np.all(np.diff(v)[10:-10] > 0)  # clipped beyond +-1
+    assert (v[0], v[30], v[-1]) == pytest.approx((0.0, lim, 1.5 * lim))
 
 
 def test_cruise_between_the_lanes_opens_only_the_lane_changes_that_are_available():

@@ -354,8 +354,8 @@ class Cruise(Hybrid):
     (beyond the paper; after its future work, "options for longitudinal control with more
     flexible velocity adaptation").
 
-    The continuous part names a target speed v* = (x + 1) / 2 x speed_limit (m/s), not a
-    Delta-v: the option asks a = clip((v* - v) / time_constant, +-accel), so a held target
+    The continuous part names a target speed v* (m/s; `target_speed`: the limit at x = 0),
+    not a Delta-v: the option asks a = clip((v* - v) / time_constant, +-accel), so a held target
     is reached without overshoot and then held exactly (hybrid's Delta-v saws: its RMS
     jerk is the roughest of the drivers), with a jerk of at most accel / time_constant on
     the way. The master re-decides v* at every step (Markov: a variant that held the last
@@ -376,8 +376,12 @@ class Cruise(Hybrid):
     cont_label: ClassVar[str] = "normalised target speed"
 
     def target_speed(self, x, params):
-        """Target speed v* (m/s) of the continuous part x in [-1, 1]: 0 to the speed limit."""
-        return 0.5 * (jnp.clip(x, -1.0, 1.0) + 1.0) * params.speed_limit
+        """Target speed v* (m/s) of the continuous part x in [-1, 1], piecewise linear: 0 at
+        -1, the speed limit at 0 (where hybrid's x = 0 holds the speed), 1.5 x the limit at
+        1. With the limit at the end of the range (at x = 1), the actor's tanh had to
+        saturate to drive at it, and the learned policies drove 5 m/s below it."""
+        x = jnp.clip(x, -1.0, 1.0)
+        return params.speed_limit * jnp.where(x < 0.0, 1.0 + x, 1.0 + 0.5 * x)
 
     def mask(self, st, active):
         return centring_choices(st, active[1], _LAT)[0]
