@@ -106,7 +106,8 @@ def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
     jerk_on_the_way = []
     v0 = 20.0
     for v_star, steps in ((26.0, 120), (21.0, 120)):
-        x = jnp.float32(v_star / float(P.speed_limit) - 1.0)  # below the limit: x < 0
+        xk, vk = zip(*mode.speed_knots, strict=True)
+        x = jnp.float32(np.interp(v_star / float(P.speed_limit), vk, xk))  # below the limit
         assert float(mode.target_speed(x, P)) == pytest.approx(v_star, abs=1e-4)
         hs, (d, v) = _hold(h, hs, (x, jnp.int32(1)), steps)
         path = np.concatenate([[v0], v])
@@ -127,6 +128,9 @@ def test_cruise_target_speed_is_the_limit_at_zero_and_monotone():
     v = np.asarray(jax.vmap(lambda x: mode.target_speed(x, P))(x))
     assert np.all(np.diff(v) >= 0) and np.all(np.diff(v)[10:-10] > 0)  # clipped beyond +-1
     assert (v[0], v[30], v[-1]) == pytest.approx((0.0, lim, 1.5 * lim))
+    near = np.abs(np.asarray(x)) <= 0.2 + 1e-6  # the plateau: within 2 % of the limit
+    assert np.abs(v[near] / lim - 1.0).max() <= 0.02 + 1e-6 and near.sum() == 9
+    assert np.abs(v[~near] / lim - 1.0).min() > 0.02
 
 
 def test_cruise_between_the_lanes_opens_only_the_lane_changes_that_are_available():

@@ -373,15 +373,27 @@ class Cruise(Hybrid):
     """Time constant (s) of the speed's approach to its target: the asked acceleration
     shrinks with the speed error, so the speed settles on v* without overshoot."""
 
+    speed_knots: tuple[tuple[float, float], ...] = (
+        (-1.0, 0.0),
+        (-0.2, 0.98),
+        (0.2, 1.02),
+        (1.0, 1.5),
+    )
+    """(x, v* / speed limit) knots of `target_speed`, x increasing from -1 to 1."""
+
     cont_label: ClassVar[str] = "normalised target speed"
 
     def target_speed(self, x, params):
-        """Target speed v* (m/s) of the continuous part x in [-1, 1], piecewise linear: 0 at
-        -1, the speed limit at 0 (where hybrid's x = 0 holds the speed), 1.5 x the limit at
-        1. With the limit at the end of the range (at x = 1), the actor's tanh had to
-        saturate to drive at it, and the learned policies drove 5 m/s below it."""
+        """Target speed v* (m/s) of the continuous part x in [-1, 1] (clipped), piecewise
+        linear through `speed_knots` (x, v* / speed limit): 0 at -1, within +-2 % of the
+        limit over [-0.2, 0.2], 1.5 x the limit at 1. Why the plateau: the trained actor
+        settles about 0.07 (in x) short of the free road's best target, where the
+        critic's slope in x drops below its twins' pessimism (docs/results README); with
+        the limit at a single x that cost 2 m/s, on the plateau it costs < 0.6 m/s. With
+        the limit at x = 1 the tanh had to saturate to drive at it (5 m/s below)."""
+        xk, vk = (np.asarray(k, np.float32) for k in zip(*self.speed_knots, strict=True))
         x = jnp.clip(x, -1.0, 1.0)
-        return params.speed_limit * jnp.where(x < 0.0, 1.0 + x, 1.0 + 0.5 * x)
+        return params.speed_limit * jnp.interp(x, xk, vk)
 
     def mask(self, st, active):
         return centring_choices(st, active[1], _LAT)[0]
