@@ -69,8 +69,14 @@ def choose(st: OptionStatus, prev, choices, pick, opened=open_choices):
     among `choices`: a pick outside the open choices (`opened`: open_choices or a mode's
     own rule with its signature) keeps the active option, or takes the emergency option
     where the active one terminates."""
+    mask, term = opened(st, prev, jnp.asarray(choices))
+    return pick_open(st, prev, choices, pick, mask, term)
+
+
+def pick_open(st: OptionStatus, prev, choices, pick, mask, term):
+    """`choose` given its rule's answer: the open choices mask (K,) and whether prev
+    terminates ()."""
     choices = jnp.asarray(choices)
-    mask, term = opened(st, prev, choices)
     pick = jnp.clip(pick, 0, choices.shape[0] - 1)
     ok = mask[pick]
     chosen = jnp.where(ok, choices[pick], jnp.where(term, core.E, prev))
@@ -246,28 +252,46 @@ class Combined(Mode):
 
 @dataclass(frozen=True)
 class Hybrid(Mode):
-    """Delta-v through sigma_pwl (one continuous part) and a lateral option O_d[i_d]."""
+    """Delta-v through sigma_pwl (one continuous part) and a lateral option O_d[i_d].
+
+    Ours derive from it through two hooks: `lateral_rule` (which lateral options are open
+    given the active one) and `speed_change` (the continuous part -> Delta-v); and
+    `lateral_info` adds a mode's own entries to the step's info."""
 
     cont_label: ClassVar[str] = "normalised Delta-v"
     choice_label: ClassVar[str] = "lateral option"
+    lateral_rule: ClassVar = staticmethod(open_choices)
+    """(status, active lateral id, choices (K,)) -> ((K,) open choices, active terminates ())."""
 
     @property
     def choice_names(self):
         return tuple(f"mu+{OPTION_NAMES[o]}" for o in LATERAL)
 
     def mask(self, st, active):
-        return open_choices(st, active[1], _LAT)[0]
+        return self.lateral_rule(st, active[1], _LAT)[0]
+
+    def speed_change(self, refs: StepRefs, x_v):
+        """Delta-v (m/s, ()) the continuous part x_v () asks: sigma_pwl onto the bounds."""
+        x = jnp.stack([x_v, 0.0])
+        return refs.env.action_to_reference(refs.sim, x, refs.params)[0]
+
+    def lateral_info(self, prev, chosen, term) -> dict:
+        """A mode's own info entries from the active lateral id before the step (), the
+        chosen one () and whether the active one terminated ()."""
+        return {}
 
     def low_level(self, refs, active, action):
         x_v, pick = action
-        od, over, why_d = choose(refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32))
-        x = jnp.stack([jnp.asarray(x_v, jnp.float32), 0.0])
-        dv = refs.env.action_to_reference(refs.sim, x, refs.params)[0]
-        active = jnp.stack([-jnp.ones((), jnp.int32), od])
+        mask, term = self.lateral_rule(refs.status, active[1], _LAT)
+        pick = jnp.asarray(pick, jnp.int32)
+        od, over, why_d = pick_open(refs.status, active[1], _LAT, pick, mask, term)
+        dv = self.speed_change(refs, jnp.asarray(x_v, jnp.float32))
         info = {
             "option_overridden": over,
+            **self.lateral_info(active[1], od, term),
             "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
         }
+        active = jnp.stack([-jnp.ones((), jnp.int32), od])
         return refs.action(dv, refs.dd[od]), active, info
 
     def master(self, a_cont, a_disc):
@@ -285,15 +309,6 @@ def interrupting_choices(st: OptionStatus, prev, choices):
     choices = jnp.asarray(choices)
     _, term = open_choices(st, prev, choices)
     return st.available[choices] | ((choices == prev) & ~term), term
-
-
-def choose_interrupting(st: OptionStatus, prev, choices, pick):
-    """As `choose` over `interrupting_choices`: (chosen id (), overridden (), termination
-    reason of prev (), switched ()), switched where the pick replaced an active option that
-    had not terminated."""
-    chosen, over, reason = choose(st, prev, choices, pick, interrupting_choices)
-    term = (prev < 0) | st.terminates[jnp.maximum(prev, 0)]
-    return chosen, over, reason, (prev >= 0) & ~term & (chosen != prev)
 
 
 def centring_choices(st: OptionStatus, prev, choices):
@@ -326,23 +341,11 @@ class Flex(Hybrid):
     run to one step's typical margin between the drivers (~0.01 of a reward of ~0.95 a
     step), so an interruption must buy at least that."""
 
-    def mask(self, st, active):
-        return interrupting_choices(st, active[1], _LAT)[0]
+    lateral_rule: ClassVar = staticmethod(interrupting_choices)
 
-    def low_level(self, refs, active, action):
-        x_v, pick = action
-        od, over, why_d, switched = choose_interrupting(
-            refs.status, active[1], _LAT, jnp.asarray(pick, jnp.int32)
-        )
-        x = jnp.stack([jnp.asarray(x_v, jnp.float32), 0.0])
-        dv = refs.env.action_to_reference(refs.sim, x, refs.params)[0]
-        active = jnp.stack([-jnp.ones((), jnp.int32), od])
-        info = {
-            "option_overridden": over,
-            "option_switched": switched,
-            "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
-        }
-        return refs.action(dv, refs.dd[od]), active, info
+    def lateral_info(self, prev, chosen, term):
+        # a pick that replaced an active option that had not terminated
+        return {"option_switched": (prev >= 0) & ~term & (chosen != prev)}
 
     def learner_reward(self, reward, info):
         return reward - self.deliberation_cost * info["option_switched"]
@@ -382,6 +385,7 @@ class Cruise(Hybrid):
     """(x, v* / speed limit) knots of `target_speed`, x increasing from -1 to 1."""
 
     cont_label: ClassVar[str] = "normalised target speed"
+    lateral_rule: ClassVar = staticmethod(centring_choices)
 
     def target_speed(self, x, params):
         """Target speed v* (m/s) of the continuous part x in [-1, 1] (clipped), piecewise
@@ -395,23 +399,11 @@ class Cruise(Hybrid):
         x = jnp.clip(x, -1.0, 1.0)
         return params.speed_limit * jnp.interp(x, xk, vk)
 
-    def mask(self, st, active):
-        return centring_choices(st, active[1], _LAT)[0]
-
-    def low_level(self, refs, active, action):
-        x_v, pick = action
-        pick = jnp.asarray(pick, jnp.int32)
-        od, over, why_d = choose(refs.status, active[1], _LAT, pick, centring_choices)
-        v_t = self.target_speed(jnp.asarray(x_v, jnp.float32), refs.params)
+    def speed_change(self, refs, x_v):
+        v_t = self.target_speed(x_v, refs.params)
         a = jnp.clip((v_t - refs.sim.v[0]) / self.time_constant, -self.accel, self.accel)
         # the speed controller accelerates at k_v x Delta-v (references.references)
-        dv = jnp.clip(a / refs.params.k_v, refs.sim.bounds[0], refs.sim.bounds[1])
-        active = jnp.stack([-jnp.ones((), jnp.int32), od])
-        info = {
-            "option_overridden": over,
-            "termination_reason": jnp.stack([jnp.zeros((), jnp.int32), why_d]),
-        }
-        return refs.action(dv, refs.dd[od]), active, info
+        return jnp.clip(a / refs.params.k_v, refs.sim.bounds[0], refs.sim.bounds[1])
 
 
 CONTINUOUS = Continuous("continuous", 2, 1, ())
