@@ -151,6 +151,18 @@ def run(
     return write(out, name, budget, base)
 
 
+def read_tested(folder: Path) -> dict:
+    """folder/results.json of a reproduction with its per-seed tests (`optdrive
+    test-seeds`); a ValueError that names the missing step otherwise."""
+    path = Path(folder) / "results.json"
+    if not path.exists():
+        raise ValueError(f"{path}: not found; run `optdrive reproduce` into {folder}")
+    data = read_json(path)
+    if "seeds" not in data:
+        raise ValueError(f"{path}: no per-seed tests; run `optdrive test-seeds {folder}`")
+    return data
+
+
 def write(out: Path, name: str, budget: str, base: Overrides) -> dict:
     """out/results.json and out/report.md from the variants' finished folders."""
     from optdrive.train.checkpoint import atomic_write_text
@@ -162,10 +174,7 @@ def write(out: Path, name: str, budget: str, base: Overrides) -> dict:
         if not path.exists():
             missing.append(v.name)
             continue
-        data = read_json(path)
-        if "seeds" not in data:
-            raise ValueError(f"{path}: no per-seed tests; run `optdrive test-seeds {path.parent}`")
-        found.append((v, data))
+        found.append((v, read_tested(path.parent)))
     if not found:
         raise ValueError(
             f"{out}: no variant of {name!r} has finished; run `optdrive ablate {name}`"

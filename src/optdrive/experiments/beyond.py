@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from optdrive.experiments.ablation import driving, margins
-from optdrive.runtime.files import atomic_write_text, read_json
+from optdrive.experiments.ablation import driving, margins, read_tested
+from optdrive.runtime.files import atomic_write_text
 
 IDM = "idm"
 DENSE = (12.0, 16.0)
@@ -39,16 +39,6 @@ LANE_CHANGE = (5.0, 0.5, 0.5)
 """Lane-change time: target (s), tolerance of the mean (s), largest std (s)."""
 OVERSHOOT = 0.1
 """Largest lateral overshoot of a lane change (m)."""
-
-
-def _read(folder: Path) -> dict:
-    path = Path(folder) / "results.json"
-    if not path.exists():
-        raise ValueError(f"{path}: not found; run `optdrive reproduce` into {folder}")
-    data = read_json(path)
-    if "seeds" not in data:
-        raise ValueError(f"{path}: no per-seed tests; run `optdrive test-seeds {folder}`")
-    return data
 
 
 def _selected(data: dict, setup: str, dens: list[float]) -> np.ndarray:
@@ -71,7 +61,7 @@ def judge(run: Path, paper: Path) -> dict:
     """Judge every setup of the reproduction in `run` beside the paper's in `paper`; write
     run/results.json's "best_setup" and "beyond" and run/beyond.md. Returns both."""
     run, paper = Path(run), Path(paper)
-    ours, theirs = _read(run), _read(paper)
+    ours, theirs = read_tested(run), read_tested(paper)
     new = [s for s in ours["sweep"]["setups"] if s not in theirs["sweep"]["setups"]]
     if not new:
         raise ValueError(f"{run}: trains no setup beyond {paper}'s {theirs['sweep']['setups']}")
@@ -138,9 +128,8 @@ def judge(run: Path, paper: Path) -> dict:
             "setups": judged,
         },
     }
-    data = read_json(run / "results.json")  # again: keep whatever else it has
-    data.update(result)
-    atomic_write_text(run / "results.json", json.dumps(data, indent=1) + "\n")
+    ours.update(result)  # keep whatever else results.json has
+    atomic_write_text(run / "results.json", json.dumps(ours, indent=1) + "\n")
     atomic_write_text(run / "beyond.md", render(result))
     return result
 
