@@ -10,7 +10,7 @@ import jax
 import numpy as np
 
 from optdrive.options.core import OPTION_NAMES, REASON_NAMES
-from optdrive.viz.render import render_frame
+from optdrive.viz.render import FRAME_COLOURS, render_frame
 from optdrive.viz.video import check_video_path, write_video
 
 __all__ = ["render_rollout"]
@@ -65,4 +65,4 @@ def render_rollout(
             info = {"reward": float(traj.reward[i]), "text": _option_text(traj, i)}
             yield render_frame(env, state, params, width_m=width_m, size=size, info=info)
 
-    return write_video(frames(), out_path, fps=fps)
+    return write_video(frames(), out_path, fps=fps, colours=FRAME_COLOURS)

@@ -17,6 +17,7 @@ import math
 import threading
 
 import jax
+import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
@@ -28,7 +29,7 @@ from optdrive import runtime
 from optdrive.sim.road import advance_pose
 from optdrive.sim.state import EGO, IDM, RULE_FAST, RULE_NORMAL, RULE_SLOW
 
-__all__ = ["KIND_COLOURS", "render_frame"]
+__all__ = ["FRAME_COLOURS", "KIND_COLOURS", "render_frame"]
 
 GRASS = (0.31, 0.45, 0.29)
 ASPHALT = (0.33, 0.33, 0.35)
@@ -41,6 +42,17 @@ KIND_COLOURS = {
     RULE_FAST: (0.85, 0.40, 0.85),
 }
 _OTHER_COLOUR = (0.5, 0.5, 0.5)
+BAR_GREEN, ALERT_RED = (0.2, 0.85, 0.3), (0.8, 0.0, 0.0)
+FRAME_COLOURS = (
+    GRASS,
+    ASPHALT,
+    MARKING,
+    *KIND_COLOURS.values(),
+    _OTHER_COLOUR,
+    BAR_GREEN,
+    ALERT_RED,
+)
+"""The flat colours a frame may show (a video's palette keeps them)."""
 
 EGO_X_FRAC = 0.4
 """Horizontal position of the ego in the frame (fraction of the width from the left)."""
@@ -216,7 +228,7 @@ class _Canvas:
             fontsize=16,
             weight="bold",
             zorder=11,
-            bbox={"boxstyle": "round,pad=0.4", "fc": (0.8, 0.0, 0.0, 0.8), "ec": "none"},
+            bbox={"boxstyle": "round,pad=0.4", "fc": (*ALERT_RED, 0.8), "ec": "none"},
         )
         # speed bar (axes coordinates): 0 .. v_max, allowed interval, speed, limit
         x0, y0, bw, bh = 0.58, 0.04, 0.40, 0.035
@@ -228,7 +240,7 @@ class _Canvas:
             )
         )
         self.bar_ok = Rectangle(
-            (x0, y0), 0.0, bh, transform=tr, fc=(0.2, 0.85, 0.3, 0.85), ec="none", zorder=11
+            (x0, y0), 0.0, bh, transform=tr, fc=(*BAR_GREEN, 0.85), ec="none", zorder=11
         )
         ax.add_patch(self.bar_ok)
         self.bar_v = Line2D(
@@ -260,7 +272,9 @@ class _Canvas:
         )
 
     def draw(self) -> np.ndarray:
-        self.canvas.draw()
+        # unhinted glyphs: a third faster to rasterise (text is most of a frame's cost)
+        with matplotlib.rc_context({"text.hinting": "none"}):
+            self.canvas.draw()
         buf = np.asarray(self.canvas.buffer_rgba())
         return np.ascontiguousarray(buf[..., :3])
 

@@ -1,4 +1,4 @@
-"""Write RGB frames to a GIF (Pillow, through imageio) or an MP4 (imageio-ffmpeg).
+"""Write RGB frames to a GIF (Pillow) or an MP4 (imageio-ffmpeg).
 
 The file appears atomically: frames go to a temporary file in the target's folder, which
 then replaces the target (os.replace), so a reader never sees a half-written video.
@@ -57,12 +57,14 @@ def _checked(frames: Iterable, first_shape: list):
         yield a
 
 
-def write_video(frames: Iterable, path, fps: float = 10) -> Path:
+def write_video(frames: Iterable, path, fps: float = 10, colours=None) -> Path:
     """Write `frames` (an iterable of (H, W, 3) uint8 arrays, streamed) to `path`.
 
     The extension picks the format: .gif (Pillow; identical consecutive frames are merged
     by Pillow into one longer frame) or .mp4 (H.264 via imageio-ffmpeg, the `video` extra).
-    Returns the path written.
+    A GIF has one palette of 256 colours, taken from the first frame and `colours` ((K, 3)
+    uint8 or RGB floats in [0, 1], those later frames may show first), every frame mapped
+    onto it without dithering. Returns the path written.
     """
     path = check_video_path(path)
     if not (np.isfinite(fps) and fps > 0):
@@ -74,7 +76,7 @@ def write_video(frames: Iterable, path, fps: float = 10) -> Path:
     shape: list = []
     with atomic_path(path, suffix=ext) as tmp:
         if ext == ".gif":
-            _write_gif(_checked(frames, shape), tmp, fps)
+            _write_gif(_checked(frames, shape), tmp, fps, colours)
         else:
             _write_mp4(_checked(frames, shape), tmp, fps)
         if not shape:
@@ -82,13 +84,39 @@ def write_video(frames: Iterable, path, fps: float = 10) -> Path:
     return path
 
 
-def _write_gif(frames, tmp: str, fps: float) -> None:
-    import imageio.v3 as iio
+def gif_palette(first: np.ndarray, colours=None):
+    """A Pillow palette image of 256 colours for frames like `first` ((H, W, 3) uint8):
+    Pillow's median cut over the first frame with a strip of `colours` below it."""
+    from PIL import Image
 
+    img = first
+    if colours is not None and len(colours):
+        c = np.asarray(colours)
+        c = np.round(255 * c).astype(np.uint8) if c.dtype.kind == "f" else c.astype(np.uint8)
+        strip = np.resize(np.repeat(c[:, :3], 4, axis=0), (first.shape[1], 3))
+        img = np.concatenate([first, np.broadcast_to(strip, (4, *strip.shape))], 0)
+    return Image.fromarray(np.ascontiguousarray(img)).quantize(256)
+
+
+def _write_gif(frames, tmp: str, fps: float, colours=None) -> None:
+    # one palette for the clip: mapping a frame onto it costs ~0.5 ms, where Pillow's own
+    # per-frame median cut cost ~16 ms (a third of a rendered GIF's time)
+    from PIL import Image
+
+    frames = iter(frames)
+    first = next(frames, None)
+    if first is None:
+        return
+    pal = gif_palette(first, colours)
+
+    def mapped(frame):
+        return Image.fromarray(frame).quantize(palette=pal, dither=Image.Dither.NONE)
+
+    images = [mapped(first)] + [mapped(f) for f in frames]
     duration = 1000.0 / fps  # ms per frame (Pillow rounds to 10 ms)
-    with iio.imopen(tmp, "w", plugin="pillow", extension=".gif") as f:
-        for frame in frames:
-            f.write(frame, duration=duration, loop=0)
+    images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0
+    )
 
 
 def _write_mp4(frames, tmp: str, fps: float) -> None:
