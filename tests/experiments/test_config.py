@@ -58,6 +58,14 @@ def test_shipped_policies_are_units_of_their_own_and_follow_the_setups(monkeypat
     del d["shipped"]  # a sweep.json written before shipped policies
     assert Sweep.from_dict(d).shipped == ()
     assert Sweep.from_dict(q.to_dict()) == q
+    # a shipped setup beyond the paper's (cruise) is shown too, whichever setups train
+    (tmp_path / "cruise").mkdir()
+    (tmp_path / "cruise" / "meta.json").write_text("{}")
+    q = budget_sweep("quick")
+    assert q.shipped == ("options", "hybrid", "cruise")
+    assert Overrides(setups=("hybrid",)).apply(q).shipped == ("hybrid", "cruise")
+    assert Overrides(setups=("cruise",)).apply(q).shipped == ("cruise",)
+    assert Overrides(shipped=False).apply(q).shipped == ()
 
 
 def test_round_trip():

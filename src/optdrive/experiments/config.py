@@ -157,11 +157,13 @@ def _quick() -> Sweep:
 
 
 def shipped_setups(setups) -> tuple[str, ...]:
-    """Those of `setups` with a policy shipped in the package."""
+    """Those of `setups` with a policy shipped in the package, then the shipped ones beyond
+    the paper's four (cruise): a run shows them beside its own without training them."""
     from optdrive.train.pretrained import available
 
     have = available()
-    return tuple(s for s in setups if s in have)
+    ours = tuple(s for s in SETUPS if s not in PAPER_SETUPS and s not in setups)
+    return tuple(s for s in (*setups, *ours) if s in have)
 
 
 def _paper() -> Sweep:
@@ -262,8 +264,9 @@ class Overrides:
         setups = given.get("setups", sweep.setups)
         if "shipped" in given:
             given["shipped"] = shipped_setups(setups) if given["shipped"] else ()
-        else:  # the setups left out are not tested shipped either
-            given["shipped"] = tuple(s for s in sweep.shipped if s in setups)
+        else:  # the paper's setups left out are not tested shipped either
+            keep = [s for s in sweep.shipped if s in setups or s not in PAPER_SETUPS]
+            given["shipped"] = tuple(keep)
         return dataclasses.replace(sweep, train=sweep.train.replace(**train), **given)
 
 
