@@ -119,3 +119,15 @@ def test_a_sweep_written_before_a_field_existed_resumes_and_another_is_refused(t
     (tmp_path / "sweep.json").write_text(json.dumps(d | {"walk": 1}))
     with pytest.raises(ValueError, match="unreadable"):
         check_sweep_file(tmp_path, sw)
+
+
+def test_only_the_quick_budget_compiles_its_tests_for_compile_speed():
+    from optdrive.runtime.xla import COMPILE_SPEED
+
+    quick, paper = budget_sweep("quick"), budget_sweep("paper")
+    assert quick.test_compiler_options == COMPILE_SPEED
+    assert paper.test_compiler_options is None and not budget_sweep("tiny").fast_test_compile
+    assert Sweep.from_dict(quick.to_dict()) == quick
+    d = quick.to_dict()
+    del d["fast_test_compile"]  # a sweep.json written before the option
+    assert Sweep.from_dict(d).test_compiler_options is None

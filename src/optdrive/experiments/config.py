@@ -46,6 +46,10 @@ class Sweep:
     shipped: tuple[str, ...] = ()
     """Setups whose policies shipped with the package (optdrive/pretrained) are driven on
     the same tests beside this run's, one unit each; reported apart, never in the claims."""
+    fast_test_compile: bool = False
+    """Compile the tests' programs for compile speed (runtime.xla.COMPILE_SPEED) rather
+    than run speed: where they run for seconds (the quick budget), compiling is most of a
+    test unit's time."""
 
     def __post_init__(self):
         if not self.setups:
@@ -67,6 +71,13 @@ class Sweep:
         for name in ("test_episodes", "test_steps", "overtaking_steps", "gif_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
+
+    @property
+    def test_compiler_options(self) -> dict | None:
+        """XLA's options for the tests' programs (None: XLA's defaults)."""
+        from optdrive.runtime.xla import COMPILE_SPEED
+
+        return dict(COMPILE_SPEED) if self.fast_test_compile else None
 
     # -- units ----------------------------------------------------------------------------
     def group_seeds(self, g: int) -> range:
@@ -153,6 +164,7 @@ def _quick() -> Sweep:
         test_episodes=10,
         test_steps=600,
         shipped=shipped_setups(PAPER_SETUPS),
+        fast_test_compile=True,
     )
 
 

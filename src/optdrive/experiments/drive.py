@@ -33,11 +33,13 @@ def _host(tr: Trajectory) -> Trajectory:
 
 
 def trace_densities(
-    he: HierarchicalEnv, policy: Policy, densities, steps, episodes, key, policy_params=None
-) -> Trajectory:
+    he: HierarchicalEnv, policy: Policy, densities, steps, episodes, key, policy_params=None,
+    compiler_options: dict | None = None,
+) -> Trajectory:  # fmt: skip
     """Trajectories (D, E, T) on random traffic at each density (vehicles / km / lane).
 
     The same E initial-state keys at every density and for every driver given `key`.
+    compiler_options: XLA's, for the program (e.g. runtime.xla.COMPILE_SPEED).
     """
     dens = jnp.asarray(densities, jnp.float32)
     params = jax.vmap(fixed_density, (None, 0))(he.default_params, dens)
@@ -45,20 +47,22 @@ def trace_densities(
     def at(p, pp):
         return rollouts(he, policy, key, steps, episodes, params=p, policy_params=pp)
 
-    return _host(jax.jit(jax.vmap(at, (0, None)))(params, policy_params))
+    fn = jax.jit(jax.vmap(at, (0, None)), compiler_options=compiler_options)
+    return _host(fn(params, policy_params))
 
 
 def trace_scenario(
     he: HierarchicalEnv, policy: Policy, steps, episodes, key, policy_params=None,
-    keep_states: bool = False,
+    keep_states: bool = False, compiler_options: dict | None = None,
 ) -> Trajectory:  # fmt: skip
     """Trajectories (E, T) of E episodes of the env's scenario (e.g. overtaking);
-    keep_states: with every episode's states (to render one: `first_episode`)."""
+    keep_states: with every episode's states (to render one: `first_episode`);
+    compiler_options: as for `trace_densities`."""
 
     def run(k, pp):
         return rollouts(he, policy, k, steps, episodes, policy_params=pp, keep_states=keep_states)
 
-    return _host(jax.jit(run)(key, policy_params))
+    return _host(jax.jit(run, compiler_options=compiler_options)(key, policy_params))
 
 
 def first_episode(traj: Trajectory) -> Trajectory:

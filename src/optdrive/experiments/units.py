@@ -236,12 +236,15 @@ def _run_tests(
     n, steps = sw.test_episodes, sw.overtaking_steps
     # the overtaking trace keeps its states: the GIF shows its first episode, the plotted one
     progress.phase("overtaking", n)
-    overtaking = drive.trace_scenario(over, policy_of(over), steps, n, k_over, pparams, True)
+    opts = sw.test_compiler_options
+    overtaking = drive.trace_scenario(
+        over, policy_of(over), steps, n, k_over, pparams, True, compiler_options=opts
+    )
     progress.phase("densities", n * len(sw.test_densities))
     traces = {
         "overtaking": overtaking,
         "density": drive.trace_densities(
-            dens, policy_of(dens), sw.test_densities, sw.test_steps, n, k_dens, pparams
+            dens, policy_of(dens), sw.test_densities, sw.test_steps, n, k_dens, pparams, opts
         ),
     }
     _save_traces(out / TEST_DIR / f"{name}.npz", traces)
@@ -277,7 +280,12 @@ def _test_learned(out: Path, sw: Sweep, setup: str, progress: UnitProgress) -> d
     # (one program for both: a compilation of the env and options fewer)
     both = ("greedy", "random")
     progress.phase("random master", 2 * sw.test_episodes)
-    m = run.only(local).evaluate(episodes=sw.test_episodes, policy=both, seed=sw.test_seed)
+    m = run.only(local).evaluate(
+        episodes=sw.test_episodes,
+        policy=both,
+        seed=sw.test_seed,
+        compiler_options=sw.test_compiler_options,
+    )
     scores = {p: float(np.mean(m["reward_mean"][:, i])) for i, p in enumerate(both)}
     return {
         "selected": sel,

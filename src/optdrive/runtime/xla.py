@@ -35,6 +35,12 @@ LLVM_OPTIONS = "-unroll-full-max-count=8"
 FLAG = "--xla_backend_extra_options"
 # flags only: XLA silently ignores every flag after a token that is not one (name=value)
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
+COMPILE_SPEED = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+"""Per-program XLA options (jax.jit(..., compiler_options=...)) that compile for compile
+speed: LLVM -O0 and XLA's older elementwise emitter, as the fast test tier's XLA_FLAGS
+(tests/conftest.py). For programs that run for seconds and compile for tens: the quick
+budget's test density program compiled in 17-19 s instead of 35-44 s and ran in 6 s
+instead of 2.4 s (EPYC VM under load), with the same mean reward to 1e-7."""
 # options JAX refuses to change once a backend exists; the first is used by nothing here
 _PROBES = ("jax_cpu_get_local_topology_timeout_minutes", "jax_num_cpu_devices")
 

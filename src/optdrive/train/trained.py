@@ -165,13 +165,18 @@ class TrainedRun:
         steps: int | None = None,
         policy: str | tuple[str, ...] = "greedy",
         seed: int = 0,
+        compiler_options: dict | None = None,
     ) -> dict:
         """Metrics (S, E) of E episodes per loaded seed (the same episodes for all); with
-        a tuple of policies (S, P, E), all of them in one compiled program."""
+        a tuple of policies (S, P, E), all of them in one compiled program, compiled with
+        XLA's `compiler_options` (None: its defaults)."""
         he = self.env(scenario, density)
         ev = make_evaluator(he, self.learner, steps or self.config.eval_len, episodes)
         params = he.default_params
-        fn = jax.jit(jax.vmap(lambda s, k: ev(s, k, policy, params), (0, None)))
+        fn = jax.jit(
+            jax.vmap(lambda s, k: ev(s, k, policy, params), (0, None)),
+            compiler_options=compiler_options,
+        )
         return jax.tree_util.tree_map(np.asarray, fn(self.params, jax.random.PRNGKey(seed)))
 
 
