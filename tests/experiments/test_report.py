@@ -171,11 +171,12 @@ def test_the_report_says_in_words_which_policy_did_not_overtake(tmp_path):
         redraw(tmp_path)
         return (tmp_path / "report.md").read_text()
 
-    # as measured: two of the quick run's policies stayed behind the slower vehicle
+    # as measured: one of the quick run's policies stayed behind the slower vehicle
     lc = {p: t["overtaking"]["metrics"]["lane_changes"]["mean"] for p, t in data["tests"].items()}
     stayed = {p for p, x in lc.items() if x == 0}
-    assert stayed == {"combined", "hybrid"}
-    assert f"combined and hybrid {said}: they did not overtake" in report_with({})
+    assert stayed == {"combined"}
+    assert f"combined {said}: it did not overtake" in report_with({})
+    assert f"combined and hybrid {said}: they did not overtake" in report_with({"hybrid": 0.0})
     assert f"options {said}: it did not overtake" in report_with(
         {"options": 0.0, "combined": 1.0, "hybrid": 2.0}
     )
