@@ -126,11 +126,15 @@ def test_cruise_target_speed_is_the_limit_at_zero_and_monotone():
     mode, lim = MODES["cruise"], float(P.speed_limit)
     x = jnp.linspace(-1.5, 1.5, 61)
     v = np.asarray(jax.vmap(lambda x: mode.target_speed(x, P))(x))
-    assert np.all(np.diff(v) >= 0) and np.all(np.diff(v)[10:-10] > 0)  # clipped beyond +-1
+    assert np.all(np.diff(v) >= 0)
     assert (v[0], v[30], v[-1]) == pytest.approx((0.0, lim, 1.5 * lim))
-    near = np.abs(np.asarray(x)) <= 0.2 + 1e-6  # the plateau: within 2 % of the limit
-    assert np.abs(v[near] / lim - 1.0).max() <= 0.02 + 1e-6 and near.sum() == 9
-    assert np.abs(v[~near] / lim - 1.0).min() > 0.02
+    near = np.abs(np.asarray(x)) <= 0.2 + 1e-6  # the plateau: exactly the limit
+    inside = np.abs(np.asarray(x)) <= 1.0 + 1e-6
+    assert np.abs(v[near] / lim - 1.0).max() <= 1e-6 and near.sum() == 9
+    assert np.abs(v[inside & ~near] / lim - 1.0).min() > 0.02  # rising on both sides
+    assert np.all(np.diff(v[inside & ~near]) > 0)
+    xs = np.asarray(x)
+    assert np.all(v[xs < -1] == 0.0) and v[xs > 1] == pytest.approx(1.5 * lim)  # clipped
 
 
 def test_cruise_between_the_lanes_opens_only_the_lane_changes_that_are_available():

@@ -378,8 +378,8 @@ class Cruise(Hybrid):
 
     speed_knots: tuple[tuple[float, float], ...] = (
         (-1.0, 0.0),
-        (-0.2, 0.98),
-        (0.2, 1.02),
+        (-0.2, 1.0),
+        (0.2, 1.0),
         (1.0, 1.5),
     )
     """(x, v* / speed limit) knots of `target_speed`, x increasing from -1 to 1."""
@@ -389,12 +389,12 @@ class Cruise(Hybrid):
 
     def target_speed(self, x, params):
         """Target speed v* (m/s) of the continuous part x in [-1, 1] (clipped), piecewise
-        linear through `speed_knots` (x, v* / speed limit): 0 at -1, within +-2 % of the
-        limit over [-0.2, 0.2], 1.5 x the limit at 1. Why the plateau: the trained actor
-        settles about 0.07 (in x) short of the free road's best target, where the
-        critic's slope in x drops below its twins' pessimism (docs/results README); with
-        the limit at a single x that cost 2 m/s, on the plateau it costs < 0.6 m/s. With
-        the limit at x = 1 the tanh had to saturate to drive at it (5 m/s below)."""
+        linear through `speed_knots` (x, v* / speed limit): 0 at -1, the limit over
+        [-0.2, 0.2], 1.5 x the limit at 1. Why the plateau: the trained actor climbs in x
+        until the slope of v* falls below what its critic's twins' pessimism lets it see
+        (docs/results README): with the limit at a single x it stopped 0.07 short (2 m/s),
+        on a plateau tilted +-2 % at its lower knee (0.6 m/s short); flat, the knee is the
+        limit. With the limit at x = 1 the tanh had to saturate to drive at it."""
         xk, vk = (np.asarray(k, np.float32) for k in zip(*self.speed_knots, strict=True))
         x = jnp.clip(x, -1.0, 1.0)
         return params.speed_limit * jnp.interp(x, xk, vk)
