@@ -105,7 +105,7 @@ def test_cruise_tracks_its_target_speed_within_the_comfort_bounds():
     hs = hier_state(h, [{"s": 0.0, "lane": 1, "v": 20.0}, FAR])
     jerk_on_the_way = []
     v0 = 20.0
-    for v_star, steps in ((26.0, 120), (21.0, 120)):
+    for v_star, steps in ((26.0, 200), (21.0, 200)):
         xk, vk = zip(*mode.speed_knots, strict=True)
         x = jnp.float32(np.interp(v_star / float(P.speed_limit), vk, xk))  # below the limit
         assert float(mode.target_speed(x, P)) == pytest.approx(v_star, abs=1e-4)

@@ -372,9 +372,13 @@ class Cruise(Hybrid):
     accel: float = 2.0
     """Largest acceleration or deceleration (m/s^2) the option asks for (the velocity
     options' accel_comfort); the bounds alone may brake harder."""
-    time_constant: float = 1.0
+    time_constant: float = 2.0
     """Time constant (s) of the speed's approach to its target: the asked acceleration
-    shrinks with the speed error, so the speed settles on v* without overshoot."""
+    shrinks with the speed error, so the speed settles on v* without overshoot. Why not
+    1 s: the master closes a loop through the speed it observes, and with dt / tau = 0.1 a
+    policy whose target falls by more than 19 m/s per m/s of speed makes that loop flip the
+    acceleration every step; a trained actor did (-18, a 2-step limit cycle of +-1.8 m/s^2
+    at 27.3 m/s, RMS jerk 6.7 m/s^3); 2 s doubles that margin."""
 
     speed_knots: tuple[tuple[float, float], ...] = (
         (-1.0, 0.0),
